@@ -22,6 +22,26 @@ pub enum DataError {
     Format { path: PathBuf, reason: String },
     #[error(transparent)]
     Geometry(#[from] glass_geometry::GeometryError),
+    #[error("{path}: exists and is not an empty folder; refusing to overwrite it")]
+    OutputNotEmpty { path: PathBuf },
+    #[error("invalid synthetic data settings: {reason}")]
+    InvalidSettings { reason: String },
+    #[error("{path}: not a pickle this reader understands (byte {offset}): {reason}")]
+    Pickle {
+        path: PathBuf,
+        offset: usize,
+        reason: String,
+    },
+    #[error("{path}: entry {index}: {reason}")]
+    MetadataEntry {
+        path: PathBuf,
+        index: usize,
+        reason: String,
+    },
+    #[error("{path}: was prepared with other settings ({reason}); pass --force to rebuild it")]
+    PreparedWithOtherSettings { path: PathBuf, reason: String },
+    #[error("ground truth: {reason}")]
+    GroundTruth { reason: String },
     // (new variants go above this line)
 }
 

@@ -67,6 +67,24 @@ impl FrameFolder {
         })
     }
 
+    /// Checks that every frame in `frames` is present; the error names the folder and the range
+    /// that is there.
+    pub fn check_frames(&self, frames: impl IntoIterator<Item = u32>) -> Result<()> {
+        for index in frames {
+            if self.indices.binary_search(&index).is_err() {
+                return Err(DataError::Format {
+                    path: self.dir.clone(),
+                    reason: format!(
+                        "frame {index} is missing (frames {}..={} present)",
+                        self.indices[0],
+                        self.indices[self.indices.len() - 1]
+                    ),
+                });
+            }
+        }
+        Ok(())
+    }
+
     fn path(&self, index: u32, suffix: &str) -> PathBuf {
         self.dir.join(format!("frame-{index:06}.{suffix}"))
     }

@@ -101,7 +101,8 @@ impl Intrinsics {
     #[inline]
     pub fn project(&self, point_camera: [f64; 3], min_depth_m: f64) -> Option<Pixel> {
         let [x, y, z] = point_camera;
-        if !(z > min_depth_m) {
+        // NaN depth must fail too, hence no `z <= min_depth_m` alone.
+        if z.is_nan() || z <= min_depth_m {
             return None;
         }
         Some(Pixel {

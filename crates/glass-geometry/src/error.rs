@@ -67,6 +67,9 @@ pub enum GeometryError {
     /// A matrix that should be a rigid transform is not one (bad determinant, non-finite, ...).
     #[error("not a rigid transform: {reason}")]
     NotRigid { reason: String },
+    /// PnP-RANSAC found no pose, or its correspondences cannot give one (see [`crate::pnp::PnpFailure`]).
+    #[error("PnP-RANSAC failed: {0}")]
+    PnpFailed(#[from] crate::pnp::PnpFailure),
     // (new variants go above this line)
 }
 

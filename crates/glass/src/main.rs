@@ -4,7 +4,12 @@
 //! (a file or argument that cannot be used; the message names it).
 
 mod bench;
+mod convert_cmd;
 mod demo;
+mod info_cmd;
+mod prepare_cmd;
+mod synth_cmd;
+mod viz_cmd;
 
 use std::process::ExitCode;
 
@@ -21,6 +26,16 @@ struct Cli {
 enum Command {
     /// Run the demo on the embedded default data and write pictures.
     Demo(demo::DemoArgs),
+    /// Render synthetic RGB-D scenes in the 7-Scenes raw layout.
+    Synth(synth_cmd::SynthArgs),
+    /// Build the 2D3D-MATR benchmark layout from raw 7-Scenes or RGB-D Scenes v2 downloads.
+    Prepare(prepare_cmd::PrepareArgs),
+    /// Draw pictures: ground truth, matches, projections.
+    Viz(viz_cmd::VizArgs),
+    /// Parameter counts of the network per module and in total.
+    Info(info_cmd::InfoArgs),
+    /// Convert a 2D3D-MATR PyTorch checkpoint (.pth) into a glass checkpoint.
+    ConvertCheckpoint(convert_cmd::ConvertArgs),
     /// Time a pipeline stage next to its anchor (Open3D, OpenCV) in the same run.
     Bench {
         #[command(subcommand)]
@@ -34,6 +49,12 @@ enum BenchStage {
     Geometry(bench::BenchOptions),
     /// PnP-RANSAC on synthetic correspondences (anchor: OpenCV).
     Pnp(bench::BenchOptions),
+    /// The synthetic-data renderer: ms per 640x480 RGB-D frame (no anchor).
+    Synth(bench::BenchOptions),
+    /// The network's forward per stage and in total, with peak memory (PyTorch figures recorded).
+    Model(bench::model::ModelBenchArgs),
+    /// Preparing one benchmark pair on the real frames: fusion, voxel grid, overlap, ground truth.
+    Data(bench::BenchOptions),
 }
 
 /// An error that is the user's input's fault (exit code 2) rather than a failure (exit code 1).
@@ -45,9 +66,17 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Demo(args) => demo::run(&args),
+        Command::Synth(args) => synth_cmd::run(&args),
+        Command::Info(args) => info_cmd::run(&args),
+        Command::ConvertCheckpoint(args) => convert_cmd::run(&args),
+        Command::Viz(args) => viz_cmd::run(&args),
+        Command::Prepare(args) => prepare_cmd::run(&args),
         Command::Bench { stage } => match stage {
             BenchStage::Geometry(opts) => bench::geometry::run(&opts),
             BenchStage::Pnp(opts) => bench::pnp::run(&opts),
+            BenchStage::Synth(opts) => bench::synth::run(&opts),
+            BenchStage::Model(args) => bench::model::run(&args),
+            BenchStage::Data(opts) => bench::data::run(&opts),
         },
     };
     match result {

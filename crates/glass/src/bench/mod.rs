@@ -5,8 +5,11 @@
 //! `{"name": "normals_k30_1M", "ours_ms": 2650.0, "anchor": "open3d", "anchor_ms": 5300.0, "speedup": 2.0}`
 //! (speedup = anchor_ms / ours_ms; anchor fields null when the anchor is absent).
 
+pub mod data;
 pub mod geometry;
+pub mod model;
 pub mod pnp;
+pub mod synth;
 
 use std::io::Write;
 use std::path::{Path, PathBuf};

@@ -1,0 +1,315 @@
+//! Checkpoints: safetensors files whose metadata carries the config, so that a checkpoint is
+//! self-describing (including the calibrated neighbour limits).
+//!
+//! # Name map
+//!
+//! Our parameter names ARE the reference's state-dict keys: every module stores its weights under
+//! the PyTorch attribute path (`img_backbone.encoder2.0.conv1.conv.weight`,
+//! `pcd_backbone.encoder1_2.conv.conv.weights`, `transformer.transformer.3.attention.attention.
+//! q_token_layer.bias`, `img_pyramid.latent_1.weight`, ...), including the KPConv buffers
+//! `*.kernel_points`. [`reference_to_glass_name`] therefore only
+//! - strips a leading `module.` (a state dict saved from `nn.DataParallel`), and
+//! - drops the keys that are not weights of the network (`num_batches_tracked` counters, which
+//!   2D3D-MATR does not have since it uses GroupNorm, and nothing else).
+//!
+//! A 2D3D-MATR `.pth` checkpoint (a pickled dict whose `model` entry is the state dict) is turned
+//! into a plain safetensors state dict by `scripts/convert_checkpoint.py` (it needs torch to
+//! unpickle); [`import_reference_state_dict`] then checks it against a config and writes our
+//! checkpoint.
+
+use std::collections::{BTreeMap, HashMap};
+use std::path::{Path, PathBuf};
+
+use safetensors::tensor::{Dtype, SafeTensors, TensorView};
+use tch::{Device, Kind, Tensor};
+
+use crate::config::MatrConfig;
+use crate::error::{ModelError, Result};
+use crate::model::Matr;
+
+/// Metadata key of the config (TOML text).
+pub const CONFIG_KEY: &str = "glass.config";
+/// Metadata key of the format tag.
+pub const FORMAT_KEY: &str = "glass.format";
+/// Format tag of a glass 2D3D-MATR checkpoint.
+pub const FORMAT_MATR_V1: &str = "glass-matr/1";
+
+/// The glass name of a reference state-dict key, or `None` for keys that are not weights.
+pub fn reference_to_glass_name(key: &str) -> Option<String> {
+    let key = key.strip_prefix("module.").unwrap_or(key);
+    if key.ends_with("num_batches_tracked") {
+        return None;
+    }
+    Some(key.to_string())
+}
+
+/// The tensors and metadata of a safetensors file.
+#[derive(Debug)]
+pub struct TensorFile {
+    /// Named tensors (CPU, float unless the file held integers).
+    pub tensors: BTreeMap<String, Tensor>,
+    /// The file's metadata (empty when none).
+    pub metadata: HashMap<String, String>,
+}
+
+fn ckpt_err(path: &Path, reason: impl Into<String>) -> ModelError {
+    ModelError::Checkpoint {
+        path: path.to_path_buf(),
+        reason: reason.into(),
+    }
+}
+
+/// Reads a safetensors file. Floating tensors of any precision become f32.
+pub fn read_tensor_file(path: &Path) -> Result<TensorFile> {
+    let bytes = std::fs::read(path).map_err(|e| ckpt_err(path, e.to_string()))?;
+    let (_, meta) = SafeTensors::read_metadata(&bytes)
+        .map_err(|e| ckpt_err(path, format!("not a safetensors file: {e}")))?;
+    let metadata = meta.metadata().clone().unwrap_or_default();
+    let st = SafeTensors::deserialize(&bytes).map_err(|e| ckpt_err(path, e.to_string()))?;
+    let mut tensors = BTreeMap::new();
+    for (name, view) in st.tensors() {
+        let (kind, to_float) = match view.dtype() {
+            Dtype::F32 => (Kind::Float, false),
+            Dtype::F64 => (Kind::Double, true),
+            Dtype::F16 => (Kind::Half, true),
+            Dtype::BF16 => (Kind::BFloat16, true),
+            Dtype::I64 => (Kind::Int64, false),
+            other => {
+                return Err(ckpt_err(
+                    path,
+                    format!("tensor {name}: unsupported dtype {other:?}"),
+                ))
+            }
+        };
+        let shape: Vec<i64> = view.shape().iter().map(|&d| d as i64).collect();
+        let mut t = Tensor::f_from_data_size(view.data(), &shape, kind)?;
+        if to_float {
+            t = t.to_kind(Kind::Float);
+        }
+        tensors.insert(name, t);
+    }
+    Ok(TensorFile { tensors, metadata })
+}
+
+/// Writes named tensors with metadata as safetensors.
+pub fn write_tensor_file(
+    path: &Path,
+    tensors: &BTreeMap<String, Tensor>,
+    metadata: HashMap<String, String>,
+) -> Result<()> {
+    let mut buffers = Vec::with_capacity(tensors.len());
+    for (name, t) in tensors {
+        let t = t.to_device(Device::Cpu).contiguous();
+        let dtype = match t.kind() {
+            Kind::Float => Dtype::F32,
+            Kind::Int64 => Dtype::I64,
+            other => {
+                return Err(ckpt_err(
+                    path,
+                    format!("tensor {name}: cannot write kind {other:?}"),
+                ))
+            }
+        };
+        let numel = t.numel();
+        let mut data = vec![0u8; numel * t.kind().elt_size_in_bytes()];
+        t.f_copy_data_u8(&mut data, numel)?;
+        let shape: Vec<usize> = t.size().iter().map(|&d| d as usize).collect();
+        buffers.push((name.clone(), dtype, shape, data));
+    }
+    let views = buffers
+        .iter()
+        .map(|(name, dtype, shape, data)| {
+            TensorView::new(*dtype, shape.clone(), data)
+                .map(|v| (name.clone(), v))
+                .map_err(|e| ckpt_err(path, format!("tensor {name}: {e}")))
+        })
+        .collect::<Result<Vec<_>>>()?;
+    safetensors::serialize_to_file(views, Some(metadata), path)
+        .map_err(|e| ckpt_err(path, e.to_string()))
+}
+
+/// Copies `tensors` into the model's weights after checking that the names and shapes match
+/// exactly (strict, both ways). The first problem is reported with the file and tensor name.
+pub fn load_weights(
+    model: &mut Matr,
+    tensors: &BTreeMap<String, Tensor>,
+    path: &Path,
+) -> Result<()> {
+    let mut vars: Vec<(String, Tensor)> = model.var_store().variables().into_iter().collect();
+    vars.sort_by(|a, b| a.0.cmp(&b.0));
+    for (name, var) in &vars {
+        let Some(src) = tensors.get(name) else {
+            return Err(ckpt_err(
+                path,
+                format!("tensor {name} (shape {:?}) is missing: the checkpoint was made for another network or config", var.size()),
+            ));
+        };
+        if src.size() != var.size() {
+            return Err(ckpt_err(
+                path,
+                format!(
+                    "tensor {name}: the config needs shape {:?}, the checkpoint has {:?} (was it made with another config?)",
+                    var.size(),
+                    src.size()
+                ),
+            ));
+        }
+    }
+    if let Some(extra) = tensors.keys().find(|k| !vars.iter().any(|(n, _)| n == *k)) {
+        return Err(ckpt_err(
+            path,
+            format!("tensor {extra} is not a weight of this network (another architecture?)"),
+        ));
+    }
+    let device = model.device();
+    tch::no_grad(|| -> Result<()> {
+        for (name, mut var) in vars {
+            let src = tensors[&name].to_device(device).to_kind(var.kind());
+            var.f_copy_(&src)?;
+        }
+        Ok(())
+    })
+}
+
+/// Saves the model's weights and config.
+pub fn save(model: &Matr, path: &Path) -> Result<()> {
+    let tensors: BTreeMap<String, Tensor> = model.var_store().variables().into_iter().collect();
+    let metadata = HashMap::from([
+        (FORMAT_KEY.to_string(), FORMAT_MATR_V1.to_string()),
+        (CONFIG_KEY.to_string(), model.config().to_toml_string()),
+    ]);
+    write_tensor_file(path, &tensors, metadata)
+}
+
+/// The config embedded in a checkpoint's metadata.
+pub fn embedded_config(file: &TensorFile, path: &Path) -> Result<MatrConfig> {
+    let text = file.metadata.get(CONFIG_KEY).ok_or_else(|| {
+        ckpt_err(
+            path,
+            "no embedded config (a raw state dict? import it with a config first)",
+        )
+    })?;
+    MatrConfig::from_toml_str(text).map_err(|e| ckpt_err(path, format!("embedded config: {e}")))
+}
+
+/// Loads a glass checkpoint: builds the model from the embedded config, then loads its weights.
+pub fn load(path: &Path, device: Device) -> Result<Matr> {
+    let file = read_tensor_file(path)?;
+    let config = embedded_config(&file, path)?;
+    let mut model = Matr::new(&config, device, 0)?;
+    load_weights(&mut model, &file.tensors, path)?;
+    Ok(model)
+}
+
+/// Loads a reference (PyTorch) state dict saved as safetensors into a model built from
+/// `config`, through [`reference_to_glass_name`].
+pub fn load_reference_state_dict(path: &Path, config: &MatrConfig, device: Device) -> Result<Matr> {
+    let file = read_tensor_file(path)?;
+    let tensors: BTreeMap<String, Tensor> = file
+        .tensors
+        .into_iter()
+        .filter_map(|(k, t)| reference_to_glass_name(&k).map(|n| (n, t)))
+        .collect();
+    let mut model = Matr::new(config, device, 0)?;
+    load_weights(&mut model, &tensors, path)?;
+    Ok(model)
+}
+
+/// Converts a reference state dict (safetensors) into a glass checkpoint for `config`.
+pub fn import_reference_state_dict(
+    input: &Path,
+    config: &MatrConfig,
+    output: &Path,
+) -> Result<PathBuf> {
+    let model = load_reference_state_dict(input, config, Device::Cpu)?;
+    save(&model, output)?;
+    Ok(output.to_path_buf())
+}
+
+/// `scripts/convert_checkpoint.py`, embedded so the binary needs no source tree.
+pub const CONVERT_SCRIPT: &str = include_str!("../../../scripts/convert_checkpoint.py");
+
+/// The Python that has torch: `$GLASS_TORCH_PYTHON`, `$VIRTUAL_ENV/bin/python` (set by
+/// `scripts/env.sh`), `~/.cache/glass/torch-2.13.0/bin/python`, else `python3`.
+pub fn torch_python() -> PathBuf {
+    if let Some(p) = std::env::var_os("GLASS_TORCH_PYTHON") {
+        return PathBuf::from(p);
+    }
+    let candidates = [
+        std::env::var_os("VIRTUAL_ENV").map(|v| PathBuf::from(v).join("bin/python")),
+        std::env::var_os("HOME")
+            .map(|h| PathBuf::from(h).join(".cache/glass/torch-2.13.0/bin/python")),
+    ];
+    candidates
+        .into_iter()
+        .flatten()
+        .find(|p| p.is_file())
+        .unwrap_or_else(|| PathBuf::from("python3"))
+}
+
+/// Runs the embedded converter: a pickled PyTorch checkpoint `input` -> a plain safetensors
+/// state dict `output`. `unsafe_pickle` allows a full unpickle (trusted files only).
+pub fn pth_to_state_dict(
+    python: &Path,
+    input: &Path,
+    output: &Path,
+    unsafe_pickle: bool,
+) -> Result<()> {
+    let dir = tempfile::tempdir().map_err(|e| ckpt_err(input, format!("temporary folder: {e}")))?;
+    let script = dir.path().join("convert_checkpoint.py");
+    std::fs::write(&script, CONVERT_SCRIPT).map_err(|e| ckpt_err(&script, e.to_string()))?;
+    let mut cmd = std::process::Command::new(python);
+    cmd.arg(&script).arg(input).arg(output);
+    if unsafe_pickle {
+        cmd.arg("--unsafe-pickle");
+    }
+    let out = cmd.output().map_err(|e| {
+        ckpt_err(
+            input,
+            format!(
+                "cannot run {} (a Python with torch is needed to read .pth files): {e}",
+                python.display()
+            ),
+        )
+    })?;
+    if !out.status.success() {
+        return Err(ckpt_err(
+            input,
+            format!(
+                "the converter ({}) failed: {}",
+                python.display(),
+                String::from_utf8_lossy(&out.stderr).trim()
+            ),
+        ));
+    }
+    Ok(())
+}
+
+/// `glass convert-checkpoint`: a 2D3D-MATR checkpoint (`.pth` via [`pth_to_state_dict`], or an
+/// already exported `.safetensors` state dict) -> a glass checkpoint for `config` at `output`.
+/// Returns the parameter counts of the loaded model.
+pub fn convert_reference_checkpoint(
+    input: &Path,
+    config: &MatrConfig,
+    output: &Path,
+    python: &Path,
+    unsafe_pickle: bool,
+) -> Result<crate::model::ParameterCounts> {
+    let is_safetensors = input.extension().is_some_and(|e| e == "safetensors");
+    let dir = tempfile::tempdir().map_err(|e| ckpt_err(input, format!("temporary folder: {e}")))?;
+    let state_dict = if is_safetensors {
+        input.to_path_buf()
+    } else {
+        let path = dir.path().join("state_dict.safetensors");
+        pth_to_state_dict(python, input, &path, unsafe_pickle)?;
+        path
+    };
+    let model =
+        load_reference_state_dict(&state_dict, config, Device::Cpu).map_err(|e| match e {
+            // Name the user's file, not the temporary export.
+            ModelError::Checkpoint { reason, .. } => ckpt_err(input, reason),
+            other => other,
+        })?;
+    save(&model, output)?;
+    Ok(model.parameter_counts())
+}

@@ -1,0 +1,725 @@
+//! The typed network config: sections `model.image_backbone`, `model.point_backbone`,
+//! `model.transformer`, `model.patches`, `matching` and `loss`, named after the reference's
+//! `config.py` (`_C.model.*`, `_C.loss.*`). TOML on disk; unknown keys are rejected so that a typo
+//! never silently falls back to a default.
+//!
+//! Presets: [`MatrConfig::paper_7scenes`] and [`MatrConfig::paper_rgbdv2`] are 2D3D-MATR's two
+//! experiment configs (so that the official checkpoints load), [`MatrConfig::tiny`] is a few-channel
+//! model on a small image for CPU training and fast tests.
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::{config_err, ModelError, Result};
+use crate::layers::norm::group_norm_groups;
+
+/// The whole config of the 2D3D-MATR core.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MatrConfig {
+    /// Network shape.
+    pub model: ModelConfig,
+    /// Coarse and fine matching at inference.
+    pub matching: MatchingConfig,
+    /// Training losses.
+    pub loss: LossConfig,
+}
+
+/// `model.*`: the layers.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ModelConfig {
+    /// ResNet-FPN image backbone.
+    pub image_backbone: ImageBackboneConfig,
+    /// KPConv-FPN point backbone.
+    pub point_backbone: PointBackboneConfig,
+    /// Cross-modal transformer.
+    pub transformer: TransformerConfig,
+    /// Image size and the patch pyramids.
+    pub patches: PatchConfig,
+}
+
+/// What the image backbone reads.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ImageInput {
+    /// 1 channel: grey in [0, 1] (skimage `rgb2gray`) minus its per-image mean, as 2D3D-MATR's
+    /// checkpoints were trained.
+    Gray,
+    /// 3 channels: RGB in [0, 1] normalised with the ImageNet mean and std (what GLASS's DINOv2
+    /// branch expects too).
+    Rgb,
+}
+
+impl ImageInput {
+    /// Number of input channels.
+    pub fn channels(self) -> i64 {
+        match self {
+            ImageInput::Gray => 1,
+            ImageInput::Rgb => 3,
+        }
+    }
+}
+
+/// `model.image_backbone`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ImageBackboneConfig {
+    /// Grey (2D3D-MATR) or RGB (GLASS) input.
+    pub input: ImageInput,
+    /// Base width `c`: encoder widths c / c / 2c / 4c (128 in the paper).
+    pub init_dim: i64,
+    /// Width of the full-resolution fine features (128).
+    pub output_dim: i64,
+    /// Dilation of the residual blocks' 3x3 convolutions (1).
+    pub dilation: i64,
+}
+
+/// `model.point_backbone`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PointBackboneConfig {
+    /// Input feature width (1: the all-ones feature).
+    pub input_dim: i64,
+    /// Base width `c`: stage widths 2c / 4c / 8c / 16c (64 in the paper).
+    pub init_dim: i64,
+    /// Width of the fine point features (128).
+    pub output_dim: i64,
+    /// Number of KPConv kernel points (15).
+    pub kernel_size: i64,
+    /// Voxel of stage 0 in m (0.025); stage `i` radius = `base_voxel_size * kpconv_radius * 2^i`.
+    pub base_voxel_size: f64,
+    /// KPConv radius factor (2.5 -> 6.25 cm at stage 0).
+    pub kpconv_radius: f64,
+    /// KPConv influence factor (2.0 -> sigma 5 cm at stage 0).
+    pub kpconv_sigma: f64,
+    /// Calibrated neighbour limits of the 4 graph-pyramid stages. The reference calibrates them
+    /// at run time and only logs them; we keep them in the config (and so in every checkpoint).
+    /// `None` until calibrated.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub neighbour_limits: Option<Vec<usize>>,
+}
+
+impl PointBackboneConfig {
+    /// KPConv radius of stage `stage` in m.
+    pub fn radius_m(&self, stage: usize) -> f64 {
+        self.base_voxel_size * self.kpconv_radius * 2f64.powi(stage as i32)
+    }
+
+    /// KPConv influence distance (sigma) of stage `stage` in m.
+    pub fn sigma_m(&self, stage: usize) -> f64 {
+        self.base_voxel_size * self.kpconv_sigma * 2f64.powi(stage as i32)
+    }
+
+    /// Width of the coarse (stage-3) point features: `16 * init_dim`.
+    pub fn coarse_dim(&self) -> i64 {
+        16 * self.init_dim
+    }
+}
+
+/// One transformer block.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum AttentionBlock {
+    /// Image attends to image, points to points.
+    #[serde(rename = "self")]
+    SelfAttention,
+    /// Image attends to points, then points attend to the updated image.
+    Cross,
+}
+
+/// `model.transformer`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TransformerConfig {
+    /// Token width `d` (256).
+    pub hidden_dim: i64,
+    /// Width of the node features after the shared output projection (256).
+    pub output_dim: i64,
+    /// Attention heads (4).
+    pub num_heads: i64,
+    /// The blocks in order (self, cross, x3). The feed-forward width is `2 * hidden_dim`.
+    pub blocks: Vec<AttentionBlock>,
+    /// Add the Fourier positional embeddings to the tokens (true).
+    pub use_embedding: bool,
+    /// Number of Fourier frequencies `L` (10; the input itself is included).
+    pub embedding_length: i64,
+}
+
+/// `model.patches`: image size and the patch pyramids (the reference's fixed numbers).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PatchConfig {
+    /// Input image height (480).
+    pub image_height: i64,
+    /// Input image width (640).
+    pub image_width: i64,
+    /// Rows of the finest image patch grid = image tokens (24).
+    pub coarse_height: i64,
+    /// Columns of the finest image patch grid (32).
+    pub coarse_width: i64,
+    /// Levels of the image patch pyramid, each half the previous (3: 24x32, 12x16, 6x8).
+    pub num_levels: usize,
+    /// Pixel stride inside an image patch (2: a 20x20 patch keeps 10x10 pixels).
+    pub stride: i64,
+    /// At most this many points per point patch (128).
+    pub pcd_num_points_in_patch: i64,
+    /// A point patch is valid when it holds more than this many points (5).
+    pub pcd_min_node_size: i64,
+}
+
+impl PatchConfig {
+    /// `(rows, cols)` of the image patch grid of level `level`.
+    pub fn grid(&self, level: usize) -> (i64, i64) {
+        (
+            self.coarse_height >> level as i64,
+            self.coarse_width >> level as i64,
+        )
+    }
+
+    /// Total number of image nodes over all levels (1008 for the paper).
+    pub fn num_image_nodes(&self) -> i64 {
+        (0..self.num_levels)
+            .map(|l| {
+                let (h, w) = self.grid(l);
+                h * w
+            })
+            .sum()
+    }
+}
+
+/// `matching`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MatchingConfig {
+    /// Patch-level matching.
+    pub coarse: CoarseMatchingConfig,
+    /// Pixel-point matching inside matched patches.
+    pub fine: FineMatchingConfig,
+}
+
+/// `matching.coarse` (the reference's `model.coarse_matching`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CoarseMatchingConfig {
+    /// Mutual top-k on the L2 feature distance (3 for 7-Scenes, 5 for RGB-D v2).
+    pub topk: i64,
+    /// Keep pairs with L2 feature distance <= this (the reference's `similarity_threshold`;
+    /// 0.75 / 0.85).
+    pub distance_threshold: f64,
+    /// If fewer than this many pairs pass, keep this many smallest-distance mutual pairs (96).
+    pub num_correspondences: i64,
+}
+
+/// `matching.fine` (hard-coded in the reference's `model.py`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FineMatchingConfig {
+    /// Mutual top-k per patch pair (1 for 7-Scenes, 2 for RGB-D v2).
+    pub topk: i64,
+    /// Keep pairs with rescaled cosine (1 + cos) / 2 > this (0.75).
+    pub score_threshold: f64,
+    /// Require the pair to be in the top-k of both its row and its column (true).
+    pub mutual: bool,
+}
+
+/// Which pairs the coarse loss treats as negatives.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum NegativeOverlapRule {
+    /// The paper: a pair is negative when both overlap ratios (i.e. the max) are below the
+    /// negative overlap.
+    #[default]
+    Paper,
+    /// The reference code: `gt_node_corr_max_overlaps = output_dict["gt_node_corr_min_overlaps"]`
+    /// in `loss.py`, so a pair is negative when its MIN overlap is below the negative overlap.
+    ReferenceCode,
+}
+
+/// `loss`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LossConfig {
+    /// Coarse (patch) circle loss.
+    pub coarse: CoarseLossConfig,
+    /// Fine (pixel-point) circle loss.
+    pub fine: FineLossConfig,
+}
+
+/// The five numbers of a circle loss.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CircleLossParams {
+    /// Positive margin Δp.
+    pub positive_margin: f64,
+    /// Negative margin Δn.
+    pub negative_margin: f64,
+    /// Positive optimum Op.
+    pub positive_optimal: f64,
+    /// Negative optimum On.
+    pub negative_optimal: f64,
+    /// Log-scale γ.
+    pub log_scale: f64,
+}
+
+/// `loss.coarse` (the reference's `loss.coarse_loss`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CoarseLossConfig {
+    /// Δp (0.1).
+    pub positive_margin: f64,
+    /// Δn (1.4).
+    pub negative_margin: f64,
+    /// Op (0.1).
+    pub positive_optimal: f64,
+    /// On (1.4).
+    pub negative_optimal: f64,
+    /// γ (40).
+    pub log_scale: f64,
+    /// Positive when the min overlap ratio is above this (0.3).
+    pub positive_overlap: f64,
+    /// Negative when the overlap is below this (0.2), see `negative_rule`.
+    pub negative_overlap: f64,
+    /// Paper (default) or reference-code negatives.
+    #[serde(default)]
+    pub negative_rule: NegativeOverlapRule,
+    /// Weight in the total loss (1).
+    pub weight: f64,
+}
+
+impl CoarseLossConfig {
+    /// The circle-loss numbers.
+    pub fn circle(&self) -> CircleLossParams {
+        CircleLossParams {
+            positive_margin: self.positive_margin,
+            negative_margin: self.negative_margin,
+            positive_optimal: self.positive_optimal,
+            negative_optimal: self.negative_optimal,
+            log_scale: self.log_scale,
+        }
+    }
+}
+
+/// `loss.fine` (the reference's `loss.fine_loss`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FineLossConfig {
+    /// Δp (0.1).
+    pub positive_margin: f64,
+    /// Δn (1.4).
+    pub negative_margin: f64,
+    /// Op (0.1).
+    pub positive_optimal: f64,
+    /// On (1.4).
+    pub negative_optimal: f64,
+    /// γ (24).
+    pub log_scale: f64,
+    /// Positive: 3D distance below this (m; 0.0375) ...
+    pub positive_radius_3d: f64,
+    /// ... and 2D distance below this (px; 8).
+    pub positive_radius_2d: f64,
+    /// Negative: 3D distance above this (m; 0.1) ...
+    pub negative_radius_3d: f64,
+    /// ... or 2D distance above this (px; 12).
+    pub negative_radius_2d: f64,
+    /// At most this many ground-truth pairs are sampled per image (256).
+    pub max_correspondences: usize,
+    /// Weight in the total loss (1).
+    pub weight: f64,
+}
+
+impl FineLossConfig {
+    /// The circle-loss numbers.
+    pub fn circle(&self) -> CircleLossParams {
+        CircleLossParams {
+            positive_margin: self.positive_margin,
+            negative_margin: self.negative_margin,
+            positive_optimal: self.positive_optimal,
+            negative_optimal: self.negative_optimal,
+            log_scale: self.log_scale,
+        }
+    }
+}
+
+/// Names accepted by [`MatrConfig::preset`].
+pub const PRESET_NAMES: [&str; 3] = ["paper-7scenes", "paper-rgbdv2", "tiny"];
+
+impl MatrConfig {
+    /// 2D3D-MATR on 7-Scenes (the experiment folder `2d3dmatr.rgbdv2.*`, whose config loads
+    /// 7-Scenes): grey input, coarse mutual top-3 with L2 threshold 0.75, fine top-1.
+    pub fn paper_7scenes() -> Self {
+        Self {
+            model: ModelConfig {
+                image_backbone: ImageBackboneConfig {
+                    input: ImageInput::Gray,
+                    init_dim: 128,
+                    output_dim: 128,
+                    dilation: 1,
+                },
+                point_backbone: PointBackboneConfig {
+                    input_dim: 1,
+                    init_dim: 64,
+                    output_dim: 128,
+                    kernel_size: 15,
+                    base_voxel_size: 0.025,
+                    kpconv_radius: 2.5,
+                    kpconv_sigma: 2.0,
+                    neighbour_limits: None,
+                },
+                transformer: TransformerConfig {
+                    hidden_dim: 256,
+                    output_dim: 256,
+                    num_heads: 4,
+                    blocks: [AttentionBlock::SelfAttention, AttentionBlock::Cross].repeat(3),
+                    use_embedding: true,
+                    embedding_length: 10,
+                },
+                patches: PatchConfig {
+                    image_height: 480,
+                    image_width: 640,
+                    coarse_height: 24,
+                    coarse_width: 32,
+                    num_levels: 3,
+                    stride: 2,
+                    pcd_num_points_in_patch: 128,
+                    pcd_min_node_size: 5,
+                },
+            },
+            matching: MatchingConfig {
+                coarse: CoarseMatchingConfig {
+                    topk: 3,
+                    distance_threshold: 0.75,
+                    num_correspondences: 96,
+                },
+                fine: FineMatchingConfig {
+                    topk: 1,
+                    score_threshold: 0.75,
+                    mutual: true,
+                },
+            },
+            loss: LossConfig {
+                coarse: CoarseLossConfig {
+                    positive_margin: 0.1,
+                    negative_margin: 1.4,
+                    positive_optimal: 0.1,
+                    negative_optimal: 1.4,
+                    log_scale: 40.0,
+                    positive_overlap: 0.3,
+                    negative_overlap: 0.2,
+                    negative_rule: NegativeOverlapRule::Paper,
+                    weight: 1.0,
+                },
+                fine: FineLossConfig {
+                    positive_margin: 0.1,
+                    negative_margin: 1.4,
+                    positive_optimal: 0.1,
+                    negative_optimal: 1.4,
+                    log_scale: 24.0,
+                    positive_radius_3d: 0.0375,
+                    positive_radius_2d: 8.0,
+                    negative_radius_3d: 0.1,
+                    negative_radius_2d: 12.0,
+                    max_correspondences: 256,
+                    weight: 1.0,
+                },
+            },
+        }
+    }
+
+    /// 2D3D-MATR on RGB-D Scenes v2 (the folder `2d3dmatr.7scenes.*`): as
+    /// [`paper_7scenes`](Self::paper_7scenes) with coarse top-5, L2 threshold 0.85, fine top-2.
+    pub fn paper_rgbdv2() -> Self {
+        let mut config = Self::paper_7scenes();
+        config.matching.coarse.topk = 5;
+        config.matching.coarse.distance_threshold = 0.85;
+        config.matching.fine.topk = 2;
+        config
+    }
+
+    /// A few-channel RGB model on a 96x128 image (12x16 / 6x8 / 3x4 patches of 8x8 pixels) with
+    /// a 2-block transformer: for CPU training and fast tests. The point backbone keeps
+    /// `init_dim = 32`, the smallest width the GroupNorm rule accepts (the bottleneck of
+    /// `encoder1_2` is `init_dim / 2` and needs 16 channels).
+    pub fn tiny() -> Self {
+        let mut config = Self::paper_7scenes();
+        let model = &mut config.model;
+        model.image_backbone.input = ImageInput::Rgb;
+        model.image_backbone.init_dim = 16;
+        model.image_backbone.output_dim = 16;
+        model.point_backbone.init_dim = 32;
+        model.point_backbone.output_dim = 16;
+        model.point_backbone.neighbour_limits = Some(vec![16, 16, 16, 16]);
+        model.transformer.hidden_dim = 32;
+        model.transformer.output_dim = 32;
+        model.transformer.blocks = vec![AttentionBlock::SelfAttention, AttentionBlock::Cross];
+        model.patches.image_height = 96;
+        model.patches.image_width = 128;
+        model.patches.coarse_height = 12;
+        model.patches.coarse_width = 16;
+        model.patches.pcd_num_points_in_patch = 64;
+        config.matching.coarse.num_correspondences = 32;
+        config
+    }
+
+    /// A preset by name (see [`PRESET_NAMES`]).
+    pub fn preset(name: &str) -> Result<Self> {
+        match name {
+            "paper-7scenes" => Ok(Self::paper_7scenes()),
+            "paper-rgbdv2" => Ok(Self::paper_rgbdv2()),
+            "tiny" => Ok(Self::tiny()),
+            _ => Err(ModelError::ConfigFile {
+                source_name: name.to_string(),
+                reason: format!("unknown preset; known presets: {}", PRESET_NAMES.join(", ")),
+            }),
+        }
+    }
+
+    /// A preset name, or else a path to a TOML file.
+    pub fn from_name_or_file(name_or_path: &str) -> Result<Self> {
+        if PRESET_NAMES.contains(&name_or_path) {
+            return Self::preset(name_or_path);
+        }
+        let path = std::path::Path::new(name_or_path);
+        if !path.is_file() {
+            return Err(ModelError::ConfigFile {
+                source_name: name_or_path.to_string(),
+                reason: format!(
+                    "neither a preset ({}) nor a readable file",
+                    PRESET_NAMES.join(", ")
+                ),
+            });
+        }
+        Self::from_toml_file(path)
+    }
+
+    /// Reads and validates a TOML file.
+    pub fn from_toml_file(path: &std::path::Path) -> Result<Self> {
+        let text = std::fs::read_to_string(path).map_err(|e| ModelError::ConfigFile {
+            source_name: path.display().to_string(),
+            reason: e.to_string(),
+        })?;
+        Self::from_toml_str(&text).map_err(|e| match e {
+            ModelError::ConfigFile { reason, .. } => ModelError::ConfigFile {
+                source_name: path.display().to_string(),
+                reason,
+            },
+            other => other,
+        })
+    }
+
+    /// Parses and validates TOML text.
+    pub fn from_toml_str(text: &str) -> Result<Self> {
+        let config: Self = toml::from_str(text).map_err(|e| ModelError::ConfigFile {
+            source_name: "<toml>".to_string(),
+            reason: e.to_string(),
+        })?;
+        config.validate()?;
+        Ok(config)
+    }
+
+    /// The config as TOML text.
+    pub fn to_toml_string(&self) -> String {
+        // Serialising plain structs of numbers, strings and lists cannot fail.
+        toml::to_string_pretty(self).expect("config serialises to TOML")
+    }
+
+    /// Checks every range and the ties between sections (e.g. image size vs. patch grid).
+    pub fn validate(&self) -> Result<()> {
+        let m = &self.model;
+        let ib = &m.image_backbone;
+        positive("model.image_backbone.init_dim", ib.init_dim)?;
+        positive("model.image_backbone.output_dim", ib.output_dim)?;
+        positive("model.image_backbone.dilation", ib.dilation)?;
+        // Every normalised width of the image backbone is c, 2c or 4c.
+        for (factor, what) in [(1, "c"), (2, "2c"), (4, "4c")] {
+            group_norm_groups(ib.init_dim * factor).map_err(|reason| {
+                config_err(
+                    "model.image_backbone.init_dim",
+                    ib.init_dim,
+                    format!("width {what} = {}: {reason}", ib.init_dim * factor),
+                )
+            })?;
+        }
+        let pb = &m.point_backbone;
+        positive("model.point_backbone.input_dim", pb.input_dim)?;
+        positive("model.point_backbone.output_dim", pb.output_dim)?;
+        positive("model.point_backbone.kernel_size", pb.kernel_size)?;
+        positive("model.point_backbone.init_dim", pb.init_dim)?;
+        // Normalised widths: init (encoder1_1), the bottlenecks out/4 = init/2 .. 4*init, the
+        // stage outputs 2*init .. 16*init.
+        for width in [
+            pb.init_dim,
+            pb.init_dim / 2,
+            pb.init_dim * 2,
+            pb.init_dim * 4,
+        ] {
+            group_norm_groups(width).map_err(|reason| {
+                config_err(
+                    "model.point_backbone.init_dim",
+                    pb.init_dim,
+                    format!("normalised width {width}: {reason}"),
+                )
+            })?;
+        }
+        if pb.init_dim % 2 != 0 {
+            return Err(config_err(
+                "model.point_backbone.init_dim",
+                pb.init_dim,
+                "must be even (the first residual bottleneck is init_dim / 2)",
+            ));
+        }
+        for (name, v) in [
+            ("base_voxel_size", pb.base_voxel_size),
+            ("kpconv_radius", pb.kpconv_radius),
+            ("kpconv_sigma", pb.kpconv_sigma),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(config_err(
+                    &format!("model.point_backbone.{name}"),
+                    v,
+                    "must be positive and finite",
+                ));
+            }
+        }
+        if let Some(limits) = &pb.neighbour_limits {
+            if limits.len() != 4 || limits.contains(&0) {
+                return Err(config_err(
+                    "model.point_backbone.neighbour_limits",
+                    format!("{limits:?}"),
+                    "needs 4 limits (one per stage), each >= 1",
+                ));
+            }
+        }
+        let t = &m.transformer;
+        positive("model.transformer.hidden_dim", t.hidden_dim)?;
+        positive("model.transformer.output_dim", t.output_dim)?;
+        positive("model.transformer.num_heads", t.num_heads)?;
+        positive("model.transformer.embedding_length", t.embedding_length)?;
+        if t.hidden_dim % t.num_heads != 0 {
+            return Err(config_err(
+                "model.transformer.num_heads",
+                t.num_heads,
+                format!("must divide hidden_dim = {}", t.hidden_dim),
+            ));
+        }
+        // The post-transformer image pyramid normalises output_dim channels.
+        group_norm_groups(t.output_dim)
+            .map_err(|reason| config_err("model.transformer.output_dim", t.output_dim, reason))?;
+        self.validate_patches()?;
+        let c = &self.matching.coarse;
+        positive("matching.coarse.topk", c.topk)?;
+        positive("matching.coarse.num_correspondences", c.num_correspondences)?;
+        positive("matching.fine.topk", self.matching.fine.topk)?;
+        if self.loss.fine.max_correspondences == 0 {
+            return Err(config_err(
+                "loss.fine.max_correspondences",
+                0,
+                "must be at least 1",
+            ));
+        }
+        if !(self.loss.coarse.log_scale > 0.0 && self.loss.fine.log_scale > 0.0) {
+            return Err(config_err(
+                "loss.*.log_scale",
+                format!(
+                    "{} / {}",
+                    self.loss.coarse.log_scale, self.loss.fine.log_scale
+                ),
+                "must be positive",
+            ));
+        }
+        Ok(())
+    }
+
+    fn validate_patches(&self) -> Result<()> {
+        let p = &self.model.patches;
+        positive("model.patches.image_height", p.image_height)?;
+        positive("model.patches.image_width", p.image_width)?;
+        positive("model.patches.coarse_height", p.coarse_height)?;
+        positive("model.patches.coarse_width", p.coarse_width)?;
+        positive("model.patches.stride", p.stride)?;
+        positive(
+            "model.patches.pcd_num_points_in_patch",
+            p.pcd_num_points_in_patch,
+        )?;
+        if p.num_levels == 0 {
+            return Err(config_err(
+                "model.patches.num_levels",
+                0,
+                "needs at least one level",
+            ));
+        }
+        // The backbone halves the image three times; the coarse grid is then halved per level.
+        if p.image_height % 8 != 0 || p.image_width % 8 != 0 {
+            return Err(config_err(
+                "model.patches.image_height/width",
+                format!("{}x{}", p.image_height, p.image_width),
+                "must be multiples of 8 (three stride-2 stages)",
+            ));
+        }
+        let div = 1i64 << (p.num_levels - 1);
+        if p.coarse_height % div != 0 || p.coarse_width % div != 0 {
+            return Err(config_err(
+                "model.patches.coarse_height/width",
+                format!("{}x{}", p.coarse_height, p.coarse_width),
+                format!("must be divisible by 2^(num_levels-1) = {div}"),
+            ));
+        }
+        for level in 0..p.num_levels {
+            let (gh, gw) = p.grid(level);
+            let ok = p.image_height % gh == 0
+                && p.image_width % gw == 0
+                && (p.image_height / gh) % p.stride == 0
+                && (p.image_width / gw) % p.stride == 0;
+            if !ok {
+                return Err(config_err(
+                    "model.patches",
+                    format!("{}x{} image, {gh}x{gw} grid", p.image_height, p.image_width),
+                    format!(
+                        "level {level}: the image must split into whole patches whose sides are multiples of stride {}",
+                        p.stride
+                    ),
+                ));
+            }
+        }
+        Ok(())
+    }
+}
+
+fn positive(field: &str, v: i64) -> Result<()> {
+    if v <= 0 {
+        return Err(config_err(field, v, "must be at least 1"));
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn presets_validate_and_round_trip_through_toml() {
+        for name in PRESET_NAMES {
+            let config = MatrConfig::preset(name).unwrap();
+            config.validate().unwrap();
+            let text = config.to_toml_string();
+            assert_eq!(MatrConfig::from_toml_str(&text).unwrap(), config, "{name}");
+        }
+    }
+
+    #[test]
+    fn unknown_keys_are_rejected() {
+        let mut text = MatrConfig::tiny().to_toml_string();
+        text = text.replace("[model.patches]", "[model.patches]\nstrid = 3");
+        let err = MatrConfig::from_toml_str(&text).unwrap_err().to_string();
+        assert!(err.contains("strid"), "{err}");
+    }
+
+    #[test]
+    fn illegal_widths_are_rejected() {
+        let mut config = MatrConfig::tiny();
+        config.model.point_backbone.init_dim = 16;
+        let err = config.validate().unwrap_err().to_string();
+        assert!(err.contains("point_backbone.init_dim"), "{err}");
+        let mut config = MatrConfig::tiny();
+        config.model.patches.image_height = 100;
+        assert!(config.validate().is_err());
+    }
+}

@@ -1,0 +1,198 @@
+//! The image backbone: 2D3D-MATR's ResNet-FPN (`image_backbone.py: ImageBackbone`) with
+//! GroupNorm and LeakyReLU(0.2). For an `H x W` image and base width `c` (128):
+//!
+//! | module | output |
+//! |---|---|
+//! | `encoder1` 7x7 s2 conv - GN - LReLU | `c x H/2 x W/2` (s1) |
+//! | `encoder2` 2 x BasicBlock(c) | `c x H/2 x W/2` (s2) |
+//! | `encoder3` BasicBlock(c -> 2c, s2), BasicBlock(2c) | `2c x H/4 x W/4` (s3) |
+//! | `encoder4` BasicBlock(2c -> 4c, s2), BasicBlock(4c) | `4c x H/8 x W/8` (s4) |
+//! | `decoder4_1` 1x1 | `4c x H/8 x W/8`: the coarse map |
+//! | `decoder3_1`(s3) + up(coarse) -> `decoder3_2` 3x3-GN-LReLU, 3x3 | `2c x H/4 x W/4` |
+//! | `decoder2_1`(s2) + up(.) -> `decoder2_2` | `c x H/2 x W/2` |
+//! | `decoder1_1`(s1) + . -> up to H x W -> `decoder1_2` -> `out_proj` 1x1 | `out x H x W`: fine |
+//!
+//! All upsampling is bilinear with `align_corners = true`.
+
+use tch::nn::Path;
+use tch::{Device, Kind, Tensor};
+
+use crate::config::{ImageBackboneConfig, ImageInput};
+use crate::error::{input_err, Result};
+use crate::layers::conv::{BasicBlock, ConvBlock, ConvSpec};
+
+/// The backbone's outputs, finest last as the reference's reversed list reads backwards.
+#[derive(Debug)]
+pub struct ImageFeatures {
+    /// `(1, 4c, H/8, W/8)`: `latent_s4`, the input of the image tokens.
+    pub coarse: Tensor,
+    /// `(1, 2c, H/4, W/4)`: `latent_s3`.
+    pub latent_s3: Tensor,
+    /// `(1, c, H/2, W/2)`: `latent_s2`.
+    pub latent_s2: Tensor,
+    /// `(1, out, H, W)`: the fine features (before L2 normalisation).
+    pub fine: Tensor,
+}
+
+/// The ResNet-FPN image backbone.
+#[derive(Debug)]
+pub struct ImageBackbone {
+    encoder1: ConvBlock,
+    encoder2: [BasicBlock; 2],
+    encoder3: [BasicBlock; 2],
+    encoder4: [BasicBlock; 2],
+    decoder4_1: ConvBlock,
+    decoder3_1: ConvBlock,
+    decoder3_2: [ConvBlock; 2],
+    decoder2_1: ConvBlock,
+    decoder2_2: [ConvBlock; 2],
+    decoder1_1: ConvBlock,
+    decoder1_2: [ConvBlock; 2],
+    out_proj: ConvBlock,
+    in_channels: i64,
+}
+
+/// A 1x1 conv without norm or activation.
+fn conv1x1(p: &Path, in_dim: i64, out_dim: i64) -> Result<ConvBlock> {
+    ConvBlock::new(p, in_dim, out_dim, ConvSpec::k(1), false, false)
+}
+
+/// The decoders' `[3x3 - GN - LReLU (in -> in), 3x3 (in -> out)]`.
+fn refine(p: &Path, in_dim: i64, out_dim: i64) -> Result<[ConvBlock; 2]> {
+    Ok([
+        ConvBlock::new(&(p / 0), in_dim, in_dim, ConvSpec::k3(1, 1), true, true)?,
+        ConvBlock::new(&(p / 1), in_dim, out_dim, ConvSpec::k3(1, 1), false, false)?,
+    ])
+}
+
+/// Two BasicBlocks `[in -> out (stride), out -> out]`.
+fn stage(
+    p: &Path,
+    in_dim: i64,
+    out_dim: i64,
+    stride: i64,
+    dilation: i64,
+) -> Result<[BasicBlock; 2]> {
+    Ok([
+        BasicBlock::new(&(p / 0), in_dim, out_dim, stride, dilation)?,
+        BasicBlock::new(&(p / 1), out_dim, out_dim, 1, dilation)?,
+    ])
+}
+
+fn seq2<T>(blocks: &[T; 2], x: &Tensor, f: impl Fn(&T, &Tensor) -> Tensor) -> Tensor {
+    f(&blocks[1], &f(&blocks[0], x))
+}
+
+/// Bilinear resize with `align_corners = true` to `(h, w)`.
+pub fn resize_bilinear(x: &Tensor, h: i64, w: i64) -> Tensor {
+    x.upsample_bilinear2d([h, w], true, None, None)
+}
+
+impl ImageBackbone {
+    /// Weights under `p` (`img_backbone` in the model).
+    pub fn new(p: &Path, config: &ImageBackboneConfig) -> Result<Self> {
+        let c = config.init_dim;
+        let d = config.dilation;
+        let in_channels = config.input.channels();
+        let spec7 = ConvSpec {
+            kernel: 7,
+            stride: 2,
+            padding: 3,
+            dilation: 1,
+        };
+        Ok(Self {
+            encoder1: ConvBlock::new(&(p / "encoder1"), in_channels, c, spec7, true, true)?,
+            encoder2: stage(&(p / "encoder2"), c, c, 1, d)?,
+            encoder3: stage(&(p / "encoder3"), c, 2 * c, 2, d)?,
+            encoder4: stage(&(p / "encoder4"), 2 * c, 4 * c, 2, d)?,
+            decoder4_1: conv1x1(&(p / "decoder4_1"), 4 * c, 4 * c)?,
+            decoder3_1: conv1x1(&(p / "decoder3_1"), 2 * c, 4 * c)?,
+            decoder3_2: refine(&(p / "decoder3_2"), 4 * c, 2 * c)?,
+            decoder2_1: conv1x1(&(p / "decoder2_1"), c, 2 * c)?,
+            decoder2_2: refine(&(p / "decoder2_2"), 2 * c, c)?,
+            decoder1_1: conv1x1(&(p / "decoder1_1"), c, c)?,
+            decoder1_2: refine(&(p / "decoder1_2"), c, c)?,
+            out_proj: conv1x1(&(p / "out_proj"), c, config.output_dim)?,
+            in_channels,
+        })
+    }
+
+    /// `image (1, C_in, H, W)` -> the four maps. Errors on a wrong channel count or batch.
+    pub fn forward(&self, image: &Tensor) -> Result<ImageFeatures> {
+        let size = image.size();
+        if size.len() != 4 || size[0] != 1 || size[1] != self.in_channels {
+            return Err(input_err(format!(
+                "image tensor must be (1, {}, H, W), found {size:?}",
+                self.in_channels
+            )));
+        }
+        let basic = |b: &BasicBlock, x: &Tensor| b.forward(x);
+        let conv = |b: &ConvBlock, x: &Tensor| b.forward(x);
+
+        // Encoder.
+        let s1 = self.encoder1.forward(image); // (1, c, H/2, W/2)
+        let s2 = seq2(&self.encoder2, &s1, basic); // (1, c, H/2, W/2)
+        let s3 = seq2(&self.encoder3, &s2, basic); // (1, 2c, H/4, W/4)
+        let s4 = seq2(&self.encoder4, &s3, basic); // (1, 4c, H/8, W/8)
+
+        // Decoder.
+        let latent_s4 = self.decoder4_1.forward(&s4);
+        let (h3, w3) = (s3.size()[2], s3.size()[3]);
+        let up = resize_bilinear(&latent_s4, h3, w3);
+        let latent_s3 = seq2(&self.decoder3_2, &(self.decoder3_1.forward(&s3) + up), conv);
+        let (h2, w2) = (s2.size()[2], s2.size()[3]);
+        let up = resize_bilinear(&latent_s3, h2, w2);
+        let latent_s2 = seq2(&self.decoder2_2, &(self.decoder2_1.forward(&s2) + up), conv);
+        let latent_s1 = self.decoder1_1.forward(&s1) + &latent_s2;
+        let up = resize_bilinear(&latent_s1, size[2], size[3]);
+        let fine = self.out_proj.forward(&seq2(&self.decoder1_2, &up, conv));
+        Ok(ImageFeatures {
+            coarse: latent_s4,
+            latent_s3,
+            latent_s2,
+            fine,
+        })
+    }
+}
+
+/// ImageNet mean and std of the RGB input.
+const IMAGENET_MEAN: [f32; 3] = [0.485, 0.456, 0.406];
+const IMAGENET_STD: [f32; 3] = [0.229, 0.224, 0.225];
+/// skimage `rgb2gray` weights (ITU-R 709 luma), which 2D3D-MATR's `read_image(as_gray=True)` uses.
+const GRAY_WEIGHTS: [f32; 3] = [0.2125, 0.7154, 0.0721];
+
+/// The backbone input from an 8-bit RGB image (`rgb` row-major `(height, width, 3)`):
+/// `(1, 1, H, W)` grey in [0, 1] minus its mean for [`ImageInput::Gray`], `(1, 3, H, W)` ImageNet-
+/// normalised RGB for [`ImageInput::Rgb`].
+pub fn image_tensor(
+    rgb: &[u8],
+    width: usize,
+    height: usize,
+    input: ImageInput,
+    device: Device,
+) -> Result<Tensor> {
+    if rgb.len() != width * height * 3 || width == 0 || height == 0 {
+        return Err(input_err(format!(
+            "RGB buffer of {} bytes does not hold a {width}x{height}x3 image",
+            rgb.len()
+        )));
+    }
+    let hwc = Tensor::from_slice(rgb)
+        .to_kind(Kind::Float)
+        .view([height as i64, width as i64, 3])
+        / 255.0;
+    let chw = hwc.permute([2, 0, 1]); // (3, H, W)
+    let out = match input {
+        ImageInput::Gray => {
+            let w = Tensor::from_slice(&GRAY_WEIGHTS).view([3, 1, 1]);
+            let gray = (chw * w).sum_dim_intlist(0, true, None); // (1, H, W)
+            &gray - gray.mean(Kind::Float)
+        }
+        ImageInput::Rgb => {
+            let mean = Tensor::from_slice(&IMAGENET_MEAN).view([3, 1, 1]);
+            let std = Tensor::from_slice(&IMAGENET_STD).view([3, 1, 1]);
+            (chw - mean) / std
+        }
+    };
+    Ok(out.unsqueeze(0).contiguous().to_device(device))
+}

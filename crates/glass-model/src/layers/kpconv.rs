@@ -1,0 +1,385 @@
+//! Rigid KPConv with linear influence (vision3d `KPConv`, `KPConvBlock`, `KPResidualBlock`) and
+//! the two pack-mode helpers of the point backbone (local max-pool, k-NN interpolation).
+//!
+//! Conventions: point features are packed `(N, C)`; a neighbour table is `(M, H)` int64 with pad
+//! index `N` (the number of support points), as glass-geometry's
+//! [`NeighbourTable`](glass_geometry::pyramid::NeighbourTable) builds it.
+
+use tch::nn::Path;
+use tch::{Kind, Tensor};
+
+use super::gather_rows;
+use super::init::{self, fan_in_uniform};
+use super::leaky_relu;
+use super::linear::UnaryBlock;
+use super::norm::GroupNorm;
+use crate::error::Result;
+
+/// Where the pad row of the support points sits: far enough that no kernel point reaches it.
+const SHADOW_POINT: f64 = 1e6;
+
+/// Rigid KPConv: `out_m = (1 / n_m) * sum_k sum_j w_kj f_j W_k + b`, with influence
+/// `w_kj = max(0, 1 - |(x_j - q_m) - k_k| / sigma)` and `n_m` the number of neighbours whose
+/// feature row-sum is positive (at least 1) — the reference's density normalisation, which counts
+/// only "positive" neighbours, not all real ones.
+#[derive(Debug)]
+pub struct KpConv {
+    /// `(K, C_in, C_out)`.
+    weights: Tensor,
+    /// `(C_out)`.
+    bias: Tensor,
+    /// `(K, 3)` kernel point offsets in m (a buffer, not trained; stored in checkpoints).
+    kernel_points: Tensor,
+    sigma: f64,
+}
+
+impl KpConv {
+    /// Weights `weights`, `bias` and the buffer `kernel_points` under `p`. The kernel points are
+    /// a fresh disposition ([`kernel_disposition`]) drawn from torch's seeded generator; a
+    /// checkpoint overwrites them.
+    pub fn new(
+        p: &Path,
+        in_dim: i64,
+        out_dim: i64,
+        kernel_size: i64,
+        radius: f64,
+        sigma: f64,
+    ) -> Self {
+        // PyTorch's fan-in of a (K, C_in, C_out) tensor is C_in * C_out.
+        let fan_in = in_dim * out_dim;
+        let weights = fan_in_uniform(p, "weights", &[kernel_size, in_dim, out_dim], fan_in);
+        let bias = fan_in_uniform(p, "bias", &[out_dim], fan_in);
+        let points = kernel_disposition(kernel_size, radius, p.device());
+        let kernel_points = p.add("kernel_points", points, false);
+        Self {
+            weights,
+            bias,
+            kernel_points,
+            sigma,
+        }
+    }
+
+    /// `q_points (M, 3)`, `s_points (N, 3)`, `s_feats (N, C_in)`, `neighbours (M, H)` (pad `N`)
+    /// -> `(M, C_out)`.
+    pub fn forward(
+        &self,
+        q_points: &Tensor,
+        s_points: &Tensor,
+        s_feats: &Tensor,
+        neighbours: &Tensor,
+    ) -> Tensor {
+        let pad_point = s_points.narrow(0, 0, 1).zeros_like() + SHADOW_POINT;
+        let padded_points = Tensor::cat(&[s_points, &pad_point], 0); // (N + 1, 3)
+        let offsets = gather_rows(&padded_points, neighbours) - q_points.unsqueeze(1); // (M, H, 3)
+        let differences = offsets.unsqueeze(2) - &self.kernel_points; // (M, H, K, 3)
+        let sq_distances = differences
+            .pow_tensor_scalar(2)
+            .sum_dim_intlist(3, false, None); // (M, H, K)
+        let influence = (-(sq_distances.sqrt() / self.sigma) + 1.0).clamp_min(0.0);
+        let influence = influence.transpose(1, 2); // (M, K, H)
+
+        let pad_feat = s_feats.narrow(0, 0, 1).zeros_like();
+        let padded_feats = Tensor::cat(&[s_feats, &pad_feat], 0); // (N + 1, C)
+        let neighbour_feats = gather_rows(&padded_feats, neighbours); // (M, H, C)
+        let weighted = influence.matmul(&neighbour_feats); // (M, K, C)
+        let out = Tensor::einsum("mkc,kcd->md", &[&weighted, &self.weights], None::<i64>);
+
+        // Density normalisation by the neighbours with a positive feature sum.
+        let count = neighbour_feats
+            .sum_dim_intlist(-1, false, None)
+            .gt(0.0)
+            .sum_dim_intlist(-1, false, Kind::Int64); // (M,)
+        let count = count.maximum(&count.ones_like());
+        out / count.unsqueeze(1) + &self.bias
+    }
+}
+
+/// A KPConv disposition of `kernel_size` points in a ball of `radius` (m): the centre, then
+/// `kernel_size - 1` points on a Fibonacci sphere of radius `0.66 * radius` (the shell the
+/// reference's optimised dispositions sit on), turned by a random rotation about z and jittered
+/// by N(0, 0.01 * radius), as the reference's `load_kernels` does with its own dispositions.
+/// Draws from the seeded initialisation generator ([`super::init`]).
+pub fn kernel_disposition(kernel_size: i64, radius: f64, device: tch::Device) -> Tensor {
+    let n_shell = (kernel_size - 1).max(0);
+    let golden = std::f64::consts::PI * (3.0 - 5f64.sqrt());
+    let mut unit = vec![[0f64; 3]];
+    for i in 0..n_shell {
+        let y = 1.0 - 2.0 * (i as f64 + 0.5) / n_shell as f64;
+        let r = (1.0 - y * y).sqrt();
+        let phi = golden * i as f64;
+        unit.push([0.66 * r * phi.cos(), 0.66 * y, 0.66 * r * phi.sin()]);
+    }
+    unit.truncate(kernel_size.max(0) as usize);
+    let theta = f64::from(init::uniform(1, 0.0, 2.0 * std::f64::consts::PI)[0]);
+    let (s, c) = theta.sin_cos();
+    let noise = init::standard_normal(unit.len() * 3);
+    let mut coords = Vec::with_capacity(unit.len() * 3);
+    for (i, &[x, y, z]) in unit.iter().enumerate() {
+        let rotated = [c * x - s * y, s * x + c * y, z];
+        for (d, v) in rotated.iter().enumerate() {
+            coords.push(((v + 0.01 * f64::from(noise[i * 3 + d])) * radius) as f32);
+        }
+    }
+    Tensor::from_slice(&coords)
+        .view([unit.len() as i64, 3])
+        .to_device(device)
+}
+
+/// vision3d `KPConvBlock`: KPConv (`conv`) - GroupNorm (`norm.norm`) - LeakyReLU(0.2).
+#[derive(Debug)]
+pub struct KpConvBlock {
+    conv: KpConv,
+    norm: GroupNorm,
+}
+
+impl KpConvBlock {
+    /// `in -> out` at the given radius (kernel extent) and sigma (influence distance), m.
+    pub fn new(
+        p: &Path,
+        in_dim: i64,
+        out_dim: i64,
+        kernel_size: i64,
+        radius: f64,
+        sigma: f64,
+    ) -> Result<Self> {
+        Ok(Self {
+            conv: KpConv::new(&(p / "conv"), in_dim, out_dim, kernel_size, radius, sigma),
+            norm: GroupNorm::new(&(p / "norm" / "norm"), out_dim)?,
+        })
+    }
+
+    /// As [`KpConv::forward`].
+    pub fn forward(&self, q: &Tensor, s: &Tensor, feats: &Tensor, neighbours: &Tensor) -> Tensor {
+        let y = self.conv.forward(q, s, feats, neighbours);
+        leaky_relu(&self.norm.forward_packed(&y))
+    }
+}
+
+/// vision3d `KPResidualBlock` (bottleneck): `unary1` (in -> out/4) - `conv` KPConvBlock -
+/// `unary2` (out/4 -> out, no activation); shortcut = local max-pool over the neighbour table
+/// when strided, then `unary_shortcut` (in -> out, no activation) when the widths differ;
+/// output LReLU(residual + shortcut).
+#[derive(Debug)]
+pub struct KpResidualBlock {
+    unary1: UnaryBlock,
+    conv: KpConvBlock,
+    unary2: UnaryBlock,
+    unary_shortcut: Option<UnaryBlock>,
+    strided: bool,
+}
+
+/// Widths and geometry of one residual block.
+#[derive(Debug, Clone, Copy)]
+pub struct KpBlockSpec {
+    /// Input width.
+    pub in_dim: i64,
+    /// Output width (the bottleneck is a quarter of it).
+    pub out_dim: i64,
+    /// Kernel points.
+    pub kernel_size: i64,
+    /// Kernel radius, m.
+    pub radius: f64,
+    /// Influence distance, m.
+    pub sigma: f64,
+    /// Queries are the next (coarser) stage, the table is a subsampling table.
+    pub strided: bool,
+}
+
+impl KpResidualBlock {
+    /// Weights under `p.unary1`, `p.conv`, `p.unary2`, `p.unary_shortcut`.
+    pub fn new(p: &Path, spec: KpBlockSpec) -> Result<Self> {
+        let mid = spec.out_dim / 4;
+        let unary_shortcut = if spec.in_dim != spec.out_dim {
+            Some(UnaryBlock::new(
+                &(p / "unary_shortcut"),
+                spec.in_dim,
+                spec.out_dim,
+                false,
+            )?)
+        } else {
+            None
+        };
+        Ok(Self {
+            unary1: UnaryBlock::new(&(p / "unary1"), spec.in_dim, mid, true)?,
+            conv: KpConvBlock::new(
+                &(p / "conv"),
+                mid,
+                mid,
+                spec.kernel_size,
+                spec.radius,
+                spec.sigma,
+            )?,
+            unary2: UnaryBlock::new(&(p / "unary2"), mid, spec.out_dim, false)?,
+            unary_shortcut,
+            strided: spec.strided,
+        })
+    }
+
+    /// `q (M, 3)`, `s (N, 3)`, `feats (N, in)`, `neighbours (M, H)` -> `(M, out)`.
+    pub fn forward(&self, q: &Tensor, s: &Tensor, feats: &Tensor, neighbours: &Tensor) -> Tensor {
+        let residual = self.unary1.forward(feats);
+        let residual = self.conv.forward(q, s, &residual, neighbours);
+        let residual = self.unary2.forward(&residual);
+        let shortcut = if self.strided {
+            local_max_pool(feats, neighbours)
+        } else {
+            feats.shallow_clone()
+        };
+        let shortcut = match &self.unary_shortcut {
+            Some(unary) => unary.forward(&shortcut),
+            None => shortcut,
+        };
+        leaky_relu(&(residual + shortcut))
+    }
+}
+
+/// vision3d `local_maxpool_pack_mode`: `feats (N, C)`, `neighbours (M, H)` -> `(M, C)`, the max
+/// over each row with a zero pad row (so a row's max is never below 0 when it has pads).
+pub fn local_max_pool(feats: &Tensor, neighbours: &Tensor) -> Tensor {
+    let pad = feats.narrow(0, 0, 1).zeros_like();
+    let padded = Tensor::cat(&[feats, &pad], 0);
+    gather_rows(&padded, neighbours).amax([1], false)
+}
+
+/// vision3d `knn_interpolate_pack_mode` over all columns of an upsampling table: weights
+/// `1 / (d^2 + 1e-8)` on real neighbours, normalised by their sum + 1e-8.
+/// `q_points (N, 3)`, `s_points (M, 3)`, `s_feats (M, C)`, `neighbours (N, H)` (pad `M`) ->
+/// `(N, C)`.
+pub fn knn_interpolate(
+    q_points: &Tensor,
+    s_points: &Tensor,
+    s_feats: &Tensor,
+    neighbours: &Tensor,
+) -> Tensor {
+    let n_support = s_points.size()[0];
+    let padded_points = Tensor::cat(&[s_points, &s_points.narrow(0, 0, 1).zeros_like()], 0);
+    let padded_feats = Tensor::cat(&[s_feats, &s_feats.narrow(0, 0, 1).zeros_like()], 0);
+    let knn_points = gather_rows(&padded_points, neighbours); // (N, H, 3)
+    let knn_feats = gather_rows(&padded_feats, neighbours); // (N, H, C)
+    let sq = (q_points.unsqueeze(1) - knn_points)
+        .pow_tensor_scalar(2)
+        .sum_dim_intlist(-1, false, None); // (N, H)
+    let masks = neighbours.ne(n_support).to_kind(Kind::Float);
+    let weights = masks / (sq + 1e-8);
+    let weights = &weights / (weights.sum_dim_intlist(1, true, None) + 1e-8);
+    (knn_feats * weights.unsqueeze(-1)).sum_dim_intlist(1, false, None)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use tch::nn::VarStore;
+    use tch::Device;
+
+    fn values(t: &Tensor) -> Vec<f64> {
+        Vec::<f64>::try_from(t.to_kind(Kind::Double).reshape([-1])).unwrap()
+    }
+
+    /// KPConv equals a direct loop over its formula, including the pad rows and the reference's
+    /// "positive feature sum" density normalisation.
+    #[test]
+    fn kpconv_equals_a_direct_loop() {
+        init::seed(11);
+        let vs = VarStore::new(Device::Cpu);
+        let (k, c_in, c_out, radius, sigma) = (15i64, 2i64, 3i64, 0.1, 0.08);
+        let conv = KpConv::new(&vs.root(), c_in, c_out, k, radius, sigma);
+        let (n, m, h) = (6i64, 4i64, 3i64);
+        let s_points =
+            Tensor::from_slice(&init::uniform((n * 3) as usize, -0.08, 0.08)).view([n, 3]);
+        let q_points =
+            Tensor::from_slice(&init::uniform((m * 3) as usize, -0.05, 0.05)).view([m, 3]);
+        // Feature rows 1 and 4 sum to a negative value: they are real neighbours that the density
+        // normalisation does not count.
+        let feats = Tensor::from_slice(&[
+            0.5f32, 0.2, -0.9, 0.1, 0.3, 0.3, 1.0, -0.4, -0.2, -0.3, 0.7, 0.7,
+        ])
+        .view([n, c_in]);
+        let table = Tensor::from_slice(&[0i64, 1, 2, 3, 4, n, 5, n, n, 1, 4, n]).view([m, h]);
+        let out = values(&conv.forward(&q_points, &s_points, &feats, &table));
+
+        let (sp, qp, f) = (values(&s_points), values(&q_points), values(&feats));
+        let (kp, w, b) = (
+            values(&conv.kernel_points),
+            values(&conv.weights),
+            values(&conv.bias),
+        );
+        let idx: Vec<i64> = Vec::try_from(table.reshape([-1])).unwrap();
+        for qi in 0..m as usize {
+            let mut acc = vec![0f64; c_out as usize];
+            let mut count = 0;
+            for col in 0..h as usize {
+                let j = idx[qi * h as usize + col];
+                if j == n {
+                    continue; // the shadow point is beyond every kernel point's reach
+                }
+                let j = j as usize;
+                let fj = &f[j * c_in as usize..(j + 1) * c_in as usize];
+                if fj.iter().sum::<f64>() > 0.0 {
+                    count += 1;
+                }
+                for kk in 0..k as usize {
+                    let d2: f64 = (0..3)
+                        .map(|a| (sp[j * 3 + a] - qp[qi * 3 + a] - kp[kk * 3 + a]).powi(2))
+                        .sum();
+                    let infl = (1.0 - d2.sqrt() / sigma).max(0.0);
+                    for (d, slot) in acc.iter_mut().enumerate() {
+                        for c in 0..c_in as usize {
+                            *slot +=
+                                infl * fj[c] * w[(kk * c_in as usize + c) * c_out as usize + d];
+                        }
+                    }
+                }
+            }
+            for d in 0..c_out as usize {
+                let want = acc[d] / count.max(1) as f64 + b[d];
+                let got = out[qi * c_out as usize + d];
+                assert!(
+                    (got - want).abs() < 1e-5,
+                    "query {qi} channel {d}: {got} vs {want}"
+                );
+            }
+        }
+        // Some influence is non-zero, so the test is not vacuous.
+        assert!(out
+            .iter()
+            .zip(b.iter().cycle())
+            .any(|(o, b)| (o - b).abs() > 1e-4));
+    }
+
+    #[test]
+    fn kernel_disposition_is_seeded_and_scaled() {
+        init::seed(5);
+        let a = values(&kernel_disposition(15, 0.0625, Device::Cpu));
+        init::seed(5);
+        let b = values(&kernel_disposition(15, 0.0625, Device::Cpu));
+        assert_eq!(a, b);
+        assert_eq!(a.len(), 45);
+        let norm =
+            |i: usize| (a[i * 3].powi(2) + a[i * 3 + 1].powi(2) + a[i * 3 + 2].powi(2)).sqrt();
+        assert!(
+            norm(0) < 0.01 * 0.0625 * 5.0,
+            "the first point is the centre"
+        );
+        for i in 1..15 {
+            assert!(
+                (norm(i) - 0.66 * 0.0625).abs() < 0.05 * 0.0625,
+                "shell point {i}"
+            );
+        }
+    }
+
+    #[test]
+    fn max_pool_and_interpolation_use_the_pad_rows() {
+        let feats = Tensor::from_slice(&[-1.0f32, -2.0, 3.0, -4.0]).view([2, 2]);
+        let table = Tensor::from_slice(&[0i64, 2, 0, 1]).view([2, 2]);
+        // Row 0 has a pad: max(-1, 0) = 0, max(-2, 0) = 0.
+        let pooled: Vec<f32> = Vec::try_from(local_max_pool(&feats, &table).reshape([-1])).unwrap();
+        assert_eq!(pooled, vec![0.0, 0.0, 3.0, -2.0]);
+        let s = Tensor::from_slice(&[0.0f32, 0., 0., 1., 0., 0.]).view([2, 3]);
+        let q = Tensor::from_slice(&[0.25f32, 0., 0.]).view([1, 3]);
+        let up = knn_interpolate(&q, &s, &feats, &Tensor::from_slice(&[0i64, 1]).view([1, 2]));
+        // Weights 1/0.0625 and 1/0.5625, normalised: 0.9 and 0.1.
+        let v: Vec<f32> = Vec::try_from(up.reshape([-1])).unwrap();
+        assert!((v[0] - (-0.9 + 0.1 * 3.0)).abs() < 1e-5, "{v:?}");
+    }
+}

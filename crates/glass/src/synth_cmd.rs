@@ -1,0 +1,97 @@
+//! `glass synth`: render synthetic indoor RGB-D scenes in the 7-Scenes raw layout
+//! (`<out>/<scene>/seq-XX/frame-XXXXXX.{color.png,depth.png,pose.txt}`, intrinsics, splits)
+//! and a contact sheet, so that `glass prepare`, training and evaluation run on them unchanged.
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use anyhow::{Context, Result};
+use glass_data::synth::{write_dataset, SensorOptions, SynthConfig};
+use indicatif::{ProgressBar, ProgressStyle};
+
+use crate::BadInput;
+
+#[derive(Debug, clap::Args)]
+pub struct SynthArgs {
+    /// Output folder (created; must be absent or empty unless --force).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Number of scenes (rooms).
+    #[arg(long, default_value_t = 4)]
+    pub scenes: u32,
+    /// Frames per scene, split evenly over the sequences.
+    #[arg(long, default_value_t = 300)]
+    pub frames: u32,
+    /// Sequences (separate walks) per scene; the last third of them (at least one when there
+    /// are two or more) form TestSplit.txt.
+    #[arg(long, default_value_t = 2)]
+    pub sequences: u32,
+    /// Seed of every random choice: the same seed gives the same bytes.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Write into a non-empty output folder, replacing files of the same name.
+    #[arg(long)]
+    pub force: bool,
+    /// No colour effects (exposure changes, vignetting, blur, noise).
+    #[arg(long)]
+    pub no_image_effects: bool,
+    /// No depth noise, quantisation or holes: depth is the exact render rounded to mm.
+    #[arg(long)]
+    pub no_depth_noise: bool,
+    /// Both --no-image-effects and --no-depth-noise.
+    #[arg(long)]
+    pub clean: bool,
+}
+
+pub fn run(args: &SynthArgs) -> Result<()> {
+    let config = SynthConfig {
+        scenes: args.scenes,
+        frames_per_scene: args.frames,
+        sequences: args.sequences,
+        seed: args.seed,
+        sensor: SensorOptions {
+            image_effects: !(args.no_image_effects || args.clean),
+            depth_noise: !(args.no_depth_noise || args.clean),
+        },
+        ..SynthConfig::default()
+    };
+    config.validate().context("glass synth")?;
+    let total = config.scenes as u64 * config.frames_per_scene as u64;
+    let bar = ProgressBar::new(total).with_style(
+        ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} frames, {elapsed} (eta {eta})")
+            .unwrap_or_else(|_| ProgressStyle::default_bar())
+            .progress_chars("=> "),
+    );
+    bar.set_message("rendering");
+    let start = Instant::now();
+    let summary =
+        write_dataset(&args.out, &config, args.force, &|| bar.inc(1)).map_err(|e| match e {
+            glass_data::DataError::OutputNotEmpty { .. } => {
+                anyhow::Error::new(BadInput(format!("{e} (pass --force to write into it)")))
+            }
+            other => anyhow::Error::new(other)
+                .context(format!("writing synthetic data to {}", args.out.display())),
+        })?;
+    bar.finish_and_clear();
+    let seconds = start.elapsed().as_secs_f64();
+    println!(
+        "wrote {} frames in {} scenes to {} in {seconds:.1} s ({:.1} ms per frame)",
+        summary.frames_written,
+        summary.scene_dirs.len(),
+        args.out.display(),
+        1e3 * seconds / summary.frames_written.max(1) as f64,
+    );
+    println!(
+        "camera motion: {:.2} cm per frame on average, at most {:.2} deg per frame",
+        summary.mean_step_m * 100.0,
+        summary.max_turn_deg
+    );
+    if summary.failed_view_frames > 0 {
+        println!(
+            "note: {} frames did not pass the view checks (camera close to a surface)",
+            summary.failed_view_frames
+        );
+    }
+    println!("contact sheet: {}", summary.contact_sheet.display());
+    Ok(())
+}

@@ -1,0 +1,43 @@
+# Sourced by scripts/run.sh and .ci/run: puts cargo on PATH and, when asked, bootstraps the
+# libtorch runtime (PyPI wheel torch==2.13.0 in a venv cached outside the clone) for glass-model.
+#   source scripts/env.sh            # Rust only
+#   glass_need_torch                 # then: venv + LIBTORCH_USE_PYTORCH + LD_LIBRARY_PATH
+GLASS_CACHE="${GLASS_CACHE_DIR:-$HOME/.cache/glass}"
+GLASS_TORCH_VERSION="2.13.0"
+GLASS_TORCH_VENV="${GLASS_TORCH_VENV:-$GLASS_CACHE/torch-$GLASS_TORCH_VERSION}"
+mkdir -p "$GLASS_CACHE"
+
+glass_say() { printf '[glass setup] %s\n' "$*" >&2; }
+
+glass_need_rust() {
+    if ! command -v cargo >/dev/null 2>&1; then
+        if [ -x "$HOME/.cargo/bin/cargo" ]; then
+            export PATH="$HOME/.cargo/bin:$PATH"
+        else
+            glass_say "cargo not found: install the Rust toolchain (rustup, Rust >= 1.89) and re-run."
+            return 2
+        fi
+    fi
+}
+
+# tch 0.26 links the libtorch inside the torch 2.13.0 wheel (see shared/design/engine-tch.md).
+glass_need_torch() {
+    local py="$GLASS_TORCH_VENV/bin/python"
+    if ! "$py" -c "import torch, sys; sys.exit(torch.__version__.split('+')[0] != '$GLASS_TORCH_VERSION')" 2>/dev/null; then
+        local free_gb
+        free_gb=$(df -Pk "$GLASS_CACHE" | awk 'NR==2 {print int($4/1024/1024)}')
+        if [ "${free_gb:-0}" -lt 8 ]; then
+            glass_say "need about 5 GB free in $GLASS_CACHE for torch==$GLASS_TORCH_VERSION, only ${free_gb} GB free"
+            return 2
+        fi
+        glass_say "installing the libtorch runtime: torch==$GLASS_TORCH_VERSION into $GLASS_TORCH_VENV (about 4.7 GB, once)"
+        python3 -m venv "$GLASS_TORCH_VENV"
+        "$GLASS_TORCH_VENV/bin/pip" install --quiet --disable-pip-version-check "torch==$GLASS_TORCH_VERSION" numpy
+    fi
+    export VIRTUAL_ENV="$GLASS_TORCH_VENV"
+    export PATH="$GLASS_TORCH_VENV/bin:$PATH"
+    export LIBTORCH_USE_PYTORCH=1
+    local torch_lib
+    torch_lib="$("$py" -c 'import os, torch; print(os.path.join(os.path.dirname(torch.__file__), "lib"))')"
+    export LD_LIBRARY_PATH="$torch_lib${LD_LIBRARY_PATH:+:$LD_LIBRARY_PATH}"
+}
