@@ -23,7 +23,8 @@ glass_need_rust() {
 # tch 0.26 links the libtorch inside the torch 2.13.0 wheel (see shared/design/engine-tch.md).
 glass_need_torch() {
     local py="$GLASS_TORCH_VENV/bin/python"
-    if ! "$py" -c "import torch, sys; sys.exit(torch.__version__.split('+')[0] != '$GLASS_TORCH_VERSION')" 2>/dev/null; then
+    # numpy and safetensors: convert-checkpoint and its test read .pth files with this Python.
+    if ! "$py" -c "import torch, numpy, safetensors, sys; sys.exit(torch.__version__.split('+')[0] != '$GLASS_TORCH_VERSION')" 2>/dev/null; then
         local free_gb
         free_gb=$(df -Pk "$GLASS_CACHE" | awk 'NR==2 {print int($4/1024/1024)}')
         if [ "${free_gb:-0}" -lt 8 ]; then
@@ -32,7 +33,7 @@ glass_need_torch() {
         fi
         glass_say "installing the libtorch runtime: torch==$GLASS_TORCH_VERSION into $GLASS_TORCH_VENV (about 4.7 GB, once)"
         python3 -m venv "$GLASS_TORCH_VENV"
-        "$GLASS_TORCH_VENV/bin/pip" install --quiet --disable-pip-version-check "torch==$GLASS_TORCH_VERSION" numpy
+        "$GLASS_TORCH_VENV/bin/pip" install --quiet --disable-pip-version-check "torch==$GLASS_TORCH_VERSION" numpy safetensors
     fi
     export VIRTUAL_ENV="$GLASS_TORCH_VENV"
     export PATH="$GLASS_TORCH_VENV/bin:$PATH"
