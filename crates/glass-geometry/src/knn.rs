@@ -15,7 +15,7 @@
 //!
 //! Why not kiddo 6.3 (the anchors doc's pick): on the bench cloud (100k points, self-queries,
 //! one thread, callgrind) kiddo's `nearest_n` took 8.7k / 19.2k instructions per query for
-//! k = 8 / 30 against 4.9k / 12.4k here, plus a result `Vec` per query, and it gives no access
+//! k = 8 / 30 against 4.9k / 13k here, plus a result `Vec` per query, and it gives no access
 //! to leaf positions (which the normals use to read neighbours in cache order).
 //!
 //! Distances are **squared** Euclidean distances in m² (`sq_dist_m2`, computed in f32 as
