@@ -273,12 +273,23 @@ const SRGB_TABLE_SIZE: usize = 4096;
 /// was a fifth of the frame time.
 #[inline]
 pub fn linear_to_srgb(x: f32) -> f32 {
+    linear_to_srgb_in(srgb_table(), x)
+}
+
+/// The table of [`linear_to_srgb`] (fetch it once per row in hot loops: each fetch is an
+/// atomic load).
+pub fn srgb_table() -> &'static [f32] {
     static TABLE: std::sync::OnceLock<Vec<f32>> = std::sync::OnceLock::new();
-    let table = TABLE.get_or_init(|| {
+    TABLE.get_or_init(|| {
         (0..=SRGB_TABLE_SIZE + 1)
             .map(|i| (i as f32 / SRGB_TABLE_SIZE as f32).min(1.0).powf(2.0 / 2.2))
             .collect()
-    });
+    })
+}
+
+/// [`linear_to_srgb`] with its table at hand.
+#[inline]
+pub fn linear_to_srgb_in(table: &[f32], x: f32) -> f32 {
     let s = x.clamp(0.0, 1.0).sqrt() * SRGB_TABLE_SIZE as f32;
     let i = s as usize;
     let f = s - i as f32;

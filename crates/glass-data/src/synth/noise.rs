@@ -15,7 +15,7 @@ use rand::{Rng, RngCore};
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 
-use super::math::linear_to_srgb;
+use super::math::{linear_to_srgb, linear_to_srgb_in, srgb_table};
 use super::render::RenderedFrame;
 use super::texture::value_noise_row;
 
@@ -158,6 +158,10 @@ impl SensorModel {
             });
         let (cx, cy) = ((w as f32 - 1.0) / 2.0, (h as f32 - 1.0) / 2.0);
         let r2_max = cx * cx + cy * cy;
+        let srgb = srgb_table();
+        // Read noise plus shot noise growing with the signal, per 8-bit level.
+        let noise_sigma: [f32; 256] =
+            std::array::from_fn(|i| (0.006f32 * 0.006 + 0.0003 * i as f32 / 255.0).sqrt());
         bytes
             .par_chunks_mut(w * 3)
             .enumerate()
@@ -173,13 +177,17 @@ impl SensorModel {
                 for (u, px) in out.chunks_exact_mut(3).enumerate() {
                     let dx = u as f32 - cx;
                     let k = gain * (1.0 - 0.25 * (dx * dx + dy * dy) / r2_max);
+                    let mut blurred = [0.0f32; 3];
+                    for (row, wk) in rows.iter().zip(&weights) {
+                        let c = row[u];
+                        for ch in 0..3 {
+                            blurred[ch] += wk * c[ch];
+                        }
+                    }
                     for ch in 0..3 {
-                        let blurred: f32 =
-                            rows.iter().zip(&weights).map(|(r, wk)| wk * r[u][ch]).sum();
-                        let y = linear_to_srgb(blurred * k);
-                        // Read noise plus shot noise growing with the signal.
-                        let sigma = (0.006f32 * 0.006 + 0.0003 * y).sqrt();
-                        let y = y + sigma * standard_normal(&mut rng);
+                        let y = linear_to_srgb_in(srgb, blurred[ch] * k);
+                        let y =
+                            y + noise_sigma[(y * 255.0) as usize & 255] * standard_normal(&mut rng);
                         px[ch] = (y * 255.0 + 0.5).clamp(0.0, 255.0) as u8;
                     }
                 }

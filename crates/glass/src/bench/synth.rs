@@ -6,6 +6,8 @@
 //!   figure the 50 ms target is about);
 //! - `synth_render_640x480`: ray casting and shading only;
 //! - `synth_frame_640x480_png`: the frame plus its colour and 16-bit depth PNG encoding;
+//! - `synth_sensor_rgb_640x480`, `synth_sensor_depth_640x480`: the colour and depth sensor
+//!   models alone, on one rendered frame;
 //! - `synth_scene_build`: generating a room (layout, textures, BVH, shadow maps).
 //!
 //! Each also reports `cpu_ms`, the process CPU time per call (user + system, Linux): on a
@@ -69,11 +71,16 @@ pub fn run(opts: &BenchOptions) -> Result<()> {
             depth.map(|d| d.len()).unwrap_or(0) + colour.len(),
         )
     });
+    let rendered = render(&scene, &camera(0));
+    let rgb = timed(runs, || sensor.image(&rendered, 0));
+    let depth = timed(runs, || sensor.depth_mm(&rendered, &config.intrinsics, 0));
     let size = format!("{}x{}", config.width, config.height);
     for (name, (ms, cpu_ms, _)) in [
         ("synth_frame_640x480", (frame.0, frame.1, ())),
         ("synth_render_640x480", (render_only.0, render_only.1, ())),
         ("synth_frame_640x480_png", (with_png.0, with_png.1, ())),
+        ("synth_sensor_rgb_640x480", (rgb.0, rgb.1, ())),
+        ("synth_sensor_depth_640x480", (depth.0, depth.1, ())),
         ("synth_scene_build", (scene_ms, scene_cpu_ms, ())),
     ] {
         let mut m = Measurement::new(name, ms).with_extra("threads", threads);
