@@ -13,10 +13,10 @@
 //! groups of nearby queries that share one search for candidate leaves; all of it in parallel
 //! on rayon, without an allocation per k-NN query.
 //!
-//! Why not kiddo 6.3 (the anchors doc's pick): on the bench cloud (100k points, self-queries,
-//! one thread, callgrind) kiddo's `nearest_n` took 8.7k / 19.2k instructions per query for
-//! k = 8 / 30 against 4.9k / 13k here, plus a result `Vec` per query, and it gives no access
-//! to leaf positions (which the normals use to read neighbours in cache order).
+//! Why not kiddo 6.3 (the anchors doc's pick): it allocates a result `Vec` per query and gives
+//! no access to leaf positions (which the normals use to read neighbours in cache order); a
+//! one-off callgrind comparison during development favoured this tree, and `glass bench
+//! geometry` measures it against Open3D's nearest-neighbour search in the same run.
 //!
 //! Distances are **squared** Euclidean distances in m² (`sq_dist_m2`, computed in f32 as
 //! `dx² + dy² + dz²`); radii are plain distances in m (`radius_m`). Results are sorted ascending
