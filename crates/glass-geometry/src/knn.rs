@@ -1038,6 +1038,81 @@ impl<const D: usize> KdTree<D> {
         }
     }
 
+    /// The radius neighbours of every query as a padded table (the KPConv neighbour-table
+    /// layout of [`crate::pyramid`]): row `q` lists the indices of `queries[q]`'s neighbours
+    /// within `radius_m`, ascending by distance (ties by index), at most `limit`, padded with
+    /// `pad`. The table is `limit` wide, or with `fit_widest` as wide as its longest row (at
+    /// most `limit`). The same rows as [`Self::within_batch`], written straight into the table
+    /// without a list per query.
+    pub fn within_batch_padded(
+        &self,
+        queries: &[[f32; D]],
+        radius_m: f32,
+        limit: usize,
+        pad: i64,
+        fit_widest: bool,
+    ) -> PaddedTable {
+        if limit == 0 || queries.is_empty() {
+            return PaddedTable {
+                width: if fit_widest { 0 } else { limit },
+                indices: vec![pad; if fit_widest { 0 } else { queries.len() * limit }],
+            };
+        }
+        let order: Vec<u32> = if queries.len() >= SORT_QUERIES_MIN {
+            morton_order(queries)
+        } else {
+            (0..queries.len() as u32).collect()
+        };
+        let grouped = queries.len() >= SORT_QUERIES_MIN;
+        // Per task of run-order queries: its rows (`limit` wide) and its longest row.
+        let blocks: Vec<(Vec<i64>, usize)> = order
+            .par_chunks(QUERIES_PER_TASK)
+            .map_init(WithinScratch::default, |scratch, task| {
+                let mut block = vec![pad; task.len() * limit];
+                let mut widest = 0;
+                let mut rows = block.chunks_mut(limit);
+                let mut emit = |l: &[Neighbour]| {
+                    widest = widest.max(l.len());
+                    if let Some(row) = rows.next() {
+                        for (slot, n) in row.iter_mut().zip(l) {
+                            *slot = i64::from(n.index);
+                        }
+                    }
+                };
+                if grouped {
+                    self.within_run(queries, task, radius_m, Some(limit), scratch, &mut emit);
+                } else {
+                    for &q in task {
+                        let q = &queries[q as usize];
+                        self.within_into(q, radius_m, Some(limit), &mut scratch.buf);
+                        emit(&scratch.buf);
+                    }
+                }
+                (block, widest)
+            })
+            .collect();
+        let width = if fit_widest {
+            blocks.iter().map(|(_, w)| *w).max().unwrap_or(0)
+        } else {
+            limit
+        };
+        let mut indices = vec![0i64; queries.len() * width];
+        if width > 0 {
+            // Gather into query order (run row r = order[r]).
+            let rank = invert_permutation(&order);
+            indices
+                .par_chunks_mut(width)
+                .zip(rank.par_iter())
+                .with_min_len(512)
+                .for_each(|(row, &r)| {
+                    let r = r as usize;
+                    let at = (r % QUERIES_PER_TASK) * limit;
+                    row.copy_from_slice(&blocks[r / QUERIES_PER_TASK].0[at..at + width]);
+                });
+        }
+        PaddedTable { width, indices }
+    }
+
     /// [`Self::within_batch`] with errors, as [`Self::within_sorted_checked`].
     pub fn within_batch_checked(
         &self,
@@ -1072,6 +1147,16 @@ impl RadiusTable {
     pub fn row(&self, q: usize) -> &[Neighbour] {
         &self.neighbours[self.offsets[q]..self.offsets[q + 1]]
     }
+}
+
+/// A padded neighbour table: `(n_queries, width)` row-major indices (see
+/// [`KdTree::within_batch_padded`]).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct PaddedTable {
+    /// Columns.
+    pub width: usize,
+    /// `(n_queries * width,)` neighbour indices, padded.
+    pub indices: Vec<i64>,
 }
 
 /// One u64 that orders like (distance, index): squared distances are >= +0, and the bits of

@@ -37,7 +37,7 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::error::{check_cloud, GeometryError, Result};
-use crate::knn::{KdTree3, Neighbour};
+use crate::knn::KdTree3;
 use crate::voxel::{voxel_downsample, CellOrder, GridAnchor};
 
 /// 2D3D-MATR's base voxel (`backbone.init_voxel_size`), m.
@@ -202,35 +202,24 @@ impl NeighbourTable {
         self.row(q).iter().take_while(|&&i| i != pad).count()
     }
 
-    /// Builds a table from per-query neighbour lists (already sorted and truncated to `limit`).
-    fn from_lists(
-        lists: &[Vec<Neighbour>],
-        n_support: usize,
+    /// The table of `queries` among the points of `tree` (`n_support` of them) within
+    /// `radius_m`, at most `limit` wide.
+    fn search(
+        tree: &KdTree3,
+        queries: &[[f32; 3]],
+        radius_m: f32,
         limit: usize,
+        n_support: usize,
         width_rule: TableWidth,
     ) -> Self {
-        let width = match width_rule {
-            TableWidth::Limit => limit,
-            TableWidth::Reference => lists.iter().map(Vec::len).max().unwrap_or(0).min(limit),
-        };
-        let pad = n_support as i64;
-        let mut indices = vec![pad; lists.len() * width];
-        if width > 0 {
-            indices
-                .par_chunks_mut(width)
-                .zip(lists.par_iter())
-                .with_min_len(512)
-                .for_each(|(row, list)| {
-                    for (slot, n) in row.iter_mut().zip(list) {
-                        *slot = i64::from(n.index);
-                    }
-                });
-        }
+        let fit_widest = width_rule == TableWidth::Reference;
+        let table =
+            tree.within_batch_padded(queries, radius_m, limit, n_support as i64, fit_widest);
         Self {
-            n_queries: lists.len(),
-            width,
+            n_queries: queries.len(),
+            width: table.width,
             n_support,
-            indices,
+            indices: table.indices,
         }
     }
 }
@@ -253,10 +242,8 @@ pub struct GraphPyramid {
 impl GraphPyramid {
     /// Builds the pyramid of `points` (stage 0, m): subsampled stages, then the radius tables.
     ///
-    /// Cost: dominated by the ten radius searches ([`KdTree3::within_batch`], parallel); for a
-    /// 30k-point indoor fragment with [`BENCH_NEIGHBOUR_LIMITS`] about 200 ms of CPU time in a
-    /// release build on the 2-core development machine, so at best about 0.1 s wall there
-    /// (0.3 s measured while the machine was loaded).
+    /// Cost: dominated by the ten radius searches ([`KdTree3::within_batch_padded`],
+    /// parallel); `glass bench geometry` times it as `pyramid_30k`.
     ///
     /// Errors: invalid config (no stage, a zero limit, bad voxel or factor), empty cloud, a
     /// non-finite point.
@@ -312,8 +299,15 @@ impl GraphPyramid {
         let width = config.table_width;
         let radii_m: Vec<f32> = (0..num_stages).map(|i| config.radius_m(i)).collect();
         let search = |tree: usize, queries: usize, radius_m: f32, limit: usize| {
-            let lists = trees[tree].within_batch(&stages[queries], radius_m, Some(limit));
-            NeighbourTable::from_lists(&lists, stages[tree].len(), limit, width)
+            let n_support = stages[tree].len();
+            NeighbourTable::search(
+                &trees[tree],
+                &stages[queries],
+                radius_m,
+                limit,
+                n_support,
+                width,
+            )
         };
         let neighbours = (0..num_stages)
             .map(|i| search(i, i, radii_m[i], limits[i]))
@@ -624,11 +618,14 @@ mod tests {
 
     #[test]
     fn zero_width_tables_are_allowed() {
-        let t = NeighbourTable::from_lists(&[vec![], vec![]], 3, 5, TableWidth::Reference);
-        assert_eq!((t.n_queries, t.width, t.indices.len()), (2, 0, 0));
-        let t = NeighbourTable::from_lists(&[vec![], vec![]], 3, 5, TableWidth::Limit);
+        // Queries 10 m from the three support points: no neighbours within 1 m.
+        let tree = KdTree3::new(&[[0.0; 3], [0.1, 0.0, 0.0], [0.0, 0.1, 0.0]]).unwrap();
+        let far = [[10.0, 0.0, 0.0], [0.0, 10.0, 0.0]];
+        let t = NeighbourTable::search(&tree, &far, 1.0, 5, 3, TableWidth::Limit);
         assert_eq!(t.indices, vec![3; 10]);
         assert_eq!(t.row_count(1), 0);
+        let t = NeighbourTable::search(&tree, &far, 1.0, 5, 3, TableWidth::Reference);
+        assert_eq!((t.n_queries, t.width, t.indices.len()), (2, 0, 0));
     }
 
     /// Random points on three planes of a 1.2 m box corner, 2 mm noise.

@@ -268,6 +268,16 @@ fn build(
         64 - span.leading_zeros()
     });
     let shifts = [bits[1] + bits[2], bits[2]];
+    if points.len() > u32::MAX as usize {
+        return Err(GeometryError::InvalidParameter {
+            name: "points",
+            value: points.len().to_string(),
+            reason: "a voxel grid takes at most u32::MAX points".to_owned(),
+        });
+    }
+    if let Some(dims) = dense_dims(points.len(), &min_cell, &max_cell) {
+        return Ok(run_dense(points, cell_fn, min_cell, dims, order, with_map));
+    }
     if bits.iter().sum::<u32>() <= 64 {
         run::<u64>(points, cell_fn, min_cell, shifts, order, with_map)
     } else {
@@ -320,13 +330,6 @@ fn run<K: CellKey>(
     order: CellOrder,
     with_map: bool,
 ) -> Result<VoxelGrid> {
-    if points.len() > u32::MAX as usize {
-        return Err(GeometryError::InvalidParameter {
-            name: "points",
-            value: points.len().to_string(),
-            reason: "a voxel grid takes at most u32::MAX points".to_owned(),
-        });
-    }
     let map: KeyMap<K, Acc> = if points.len() >= PARALLEL_MIN_POINTS {
         // One table per thread over a contiguous chunk, merged (keeping the smallest first
         // index). Routing points into cache-sized buckets first was measured slower here.
@@ -361,22 +364,6 @@ fn run<K: CellKey>(
         CellOrder::FirstOccurrence => cells.sort_unstable_by_key(|(_, a)| a.first),
         CellOrder::Lexicographic => cells.sort_unstable_by_key(|(k, _)| *k),
     }
-    let centroids = cells
-        .iter()
-        .map(|(_, a)| {
-            let n = f64::from(a.count);
-            [
-                (a.sum[0] / n) as f32,
-                (a.sum[1] / n) as f32,
-                (a.sum[2] / n) as f32,
-            ]
-        })
-        .collect();
-    let counts = cells.iter().map(|(_, a)| a.count).collect();
-    let cell_coords = cells
-        .iter()
-        .map(|(_, a)| cell_fn.cell(&points[a.first as usize]))
-        .collect();
     let point_to_voxel = if with_map {
         let index: KeyMap<K, u32> = cells
             .iter()
@@ -395,12 +382,116 @@ fn run<K: CellKey>(
     } else {
         Vec::new()
     };
-    Ok(VoxelGrid {
+    let accs: Vec<Acc> = cells.into_iter().map(|(_, a)| a).collect();
+    Ok(finish(points, &cell_fn, &accs, point_to_voxel))
+}
+
+/// The dense table is used while it has at most this many cells per input point (or
+/// `DENSE_MIN_CELLS`, whichever is larger) and at most `DENSE_MAX_CELLS` cells (a u32 each).
+const DENSE_CELLS_PER_POINT: u64 = 16;
+const DENSE_MIN_CELLS: u64 = 1 << 20;
+const DENSE_MAX_CELLS: u64 = 1 << 25;
+
+/// Cells per axis `(x, y, z)` of the box of occupied cells, when a dense table of them is
+/// small enough (see `DENSE_CELLS_PER_POINT`).
+fn dense_dims(n_points: usize, min_cell: &[i64; 3], max_cell: &[i64; 3]) -> Option<[usize; 3]> {
+    let dims = [0, 1, 2].map(|a| (max_cell[a] - min_cell[a]).max(0) as u64 + 1);
+    let total = dims.iter().try_fold(1u64, |acc, &d| acc.checked_mul(d))?;
+    let limit = (n_points as u64)
+        .saturating_mul(DENSE_CELLS_PER_POINT)
+        .clamp(DENSE_MIN_CELLS, DENSE_MAX_CELLS);
+    (total <= limit).then(|| dims.map(|d| d as usize))
+}
+
+/// Voxel grid over a dense cell table (one u32 voxel id per cell of the occupied box): one
+/// array probe per point instead of a hash probe, and voxel ids come out in first-occurrence
+/// order without a sort (`voxel_100k` of `glass bench geometry` went from 5.8 to 2.1 ms with it).
+fn run_dense(
+    points: &[[f32; 3]],
+    cell_fn: CellFn,
+    min_cell: [i64; 3],
+    dims: [usize; 3],
+    order: CellOrder,
+    with_map: bool,
+) -> VoxelGrid {
+    // Linear index in x-major order, so sorting by it is the lexicographic cell order.
+    let linear = |p: &[f32; 3]| -> u32 {
+        let c = cell_fn.cell(p);
+        // Cells of points inside the bounds lie in [min_cell, max_cell] (floor is monotone);
+        // the clamp only guards the table.
+        let o = [0, 1, 2].map(|a| ((c[a] - min_cell[a]).max(0) as usize).min(dims[a] - 1));
+        ((o[0] * dims[1] + o[1]) * dims[2] + o[2]) as u32
+    };
+    let cell_ids: Vec<u32> = if points.len() >= PARALLEL_MIN_POINTS {
+        points.par_iter().map(linear).collect()
+    } else {
+        points.iter().map(linear).collect()
+    };
+    let mut table = vec![u32::MAX; dims[0] * dims[1] * dims[2]];
+    let mut accs: Vec<Acc> = Vec::new();
+    let mut point_to_voxel = Vec::with_capacity(if with_map { points.len() } else { 0 });
+    for (i, (p, &cell)) in points.iter().zip(&cell_ids).enumerate() {
+        let slot = &mut table[cell as usize];
+        if *slot == u32::MAX {
+            *slot = accs.len() as u32;
+            accs.push(Acc {
+                first: i as u32,
+                count: 0,
+                sum: [0.0; 3],
+            });
+        }
+        let voxel = *slot;
+        let acc = &mut accs[voxel as usize];
+        acc.count += 1;
+        acc.sum[0] += f64::from(p[0]);
+        acc.sum[1] += f64::from(p[1]);
+        acc.sum[2] += f64::from(p[2]);
+        if with_map {
+            point_to_voxel.push(voxel);
+        }
+    }
+    if order == CellOrder::Lexicographic {
+        let mut by_cell: Vec<u32> = (0..accs.len() as u32).collect();
+        by_cell.sort_unstable_by_key(|&v| cell_ids[accs[v as usize].first as usize]);
+        let mut rank = vec![0u32; accs.len()];
+        for (r, &v) in by_cell.iter().enumerate() {
+            rank[v as usize] = r as u32;
+        }
+        accs = by_cell.iter().map(|&v| accs[v as usize]).collect();
+        for v in &mut point_to_voxel {
+            *v = rank[*v as usize];
+        }
+    }
+    finish(points, &cell_fn, &accs, point_to_voxel)
+}
+
+/// Barycentres, counts and cells of the accumulated voxels, in the order of `accs`.
+fn finish(
+    points: &[[f32; 3]],
+    cell_fn: &CellFn,
+    accs: &[Acc],
+    point_to_voxel: Vec<u32>,
+) -> VoxelGrid {
+    let centroids = accs
+        .iter()
+        .map(|a| {
+            let n = f64::from(a.count);
+            [
+                (a.sum[0] / n) as f32,
+                (a.sum[1] / n) as f32,
+                (a.sum[2] / n) as f32,
+            ]
+        })
+        .collect();
+    VoxelGrid {
         centroids,
-        counts,
-        cells: cell_coords,
+        counts: accs.iter().map(|a| a.count).collect(),
+        cells: accs
+            .iter()
+            .map(|a| cell_fn.cell(&points[a.first as usize]))
+            .collect(),
         point_to_voxel,
-    })
+    }
 }
 
 #[cfg(test)]
@@ -434,5 +525,72 @@ mod tests {
         assert_eq!(g.point_to_voxel, vec![3, 2, 1, 0]);
         let g = voxel_grid(&pts, 0.5, GridAnchor::Zero, CellOrder::FirstOccurrence).unwrap();
         assert_eq!(g.cells, vec![[2, 0, 0], [0, 2, 0], [0, 0, 2], [0, 0, -2]]);
+    }
+
+    /// Both table kinds on the same cloud: the dense table (chosen for compact clouds) and the
+    /// hash table (for sparse ones) must give the same grid.
+    fn both_paths(points: &[[f32; 3]], voxel_m: f32, anchor: GridAnchor, order: CellOrder) {
+        let via_api = voxel_grid(points, voxel_m, anchor, order).unwrap();
+        let (lo, hi) = bounds(points);
+        let v = f64::from(voxel_m);
+        let cell_fn = match anchor {
+            GridAnchor::Open3d => CellFn::Open3d {
+                origin: lo.map(|m| f64::from(m) - v * 0.5),
+                v,
+            },
+            GridAnchor::Zero => CellFn::Zero { v: voxel_m },
+            GridAnchor::FloorOfMin => CellFn::FloorOfMin {
+                origin: lo.map(|m| (m * (1.0 / voxel_m)).floor() * voxel_m),
+                v: voxel_m,
+            },
+        };
+        let (min_cell, max_cell) = (cell_fn.cell(&lo), cell_fn.cell(&hi));
+        let dims = dense_dims(points.len(), &min_cell, &max_cell).expect("compact test cloud");
+        let dense = run_dense(points, cell_fn, min_cell, dims, order, true);
+        let hash = run::<u64>(points, cell_fn, min_cell, [40, 20], order, true).unwrap();
+        assert_eq!(dense.counts, hash.counts);
+        assert_eq!(dense.cells, hash.cells);
+        assert_eq!(dense.point_to_voxel, hash.point_to_voxel);
+        for (a, b) in dense.centroids.iter().zip(&hash.centroids) {
+            for k in 0..3 {
+                assert!((a[k] - b[k]).abs() <= 1e-6, "{a:?} vs {b:?}");
+            }
+        }
+        assert_eq!(via_api.counts, dense.counts);
+    }
+
+    fn scattered(n: usize, seed: u64) -> Vec<[f32; 3]> {
+        let mut state = seed;
+        let mut next = || {
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            ((state >> 40) as f32) / (1u64 << 24) as f32
+        };
+        (0..n)
+            .map(|_| [next() * 2.0 - 1.0, next() * 1.5, next() * 0.7 + 0.2])
+            .collect()
+    }
+
+    #[test]
+    fn dense_and_hash_tables_agree() {
+        for (n, seed) in [(5_000, 1), (70_000, 2)] {
+            let pts = scattered(n, seed);
+            for anchor in [GridAnchor::Open3d, GridAnchor::Zero, GridAnchor::FloorOfMin] {
+                for order in [CellOrder::FirstOccurrence, CellOrder::Lexicographic] {
+                    both_paths(&pts, 0.05, anchor, order);
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn sparse_clouds_take_the_hash_table() {
+        // Two points 1 km apart at 1 cm: 1e15 cells, far beyond the dense limit.
+        assert!(dense_dims(2, &[0, 0, 0], &[100_000, 100_000, 100_000]).is_none());
+        let pts = [[0.0, 0.0, 0.0], [1000.0, 1000.0, 1000.0], [0.001, 0.0, 0.0]];
+        let g = voxel_grid(&pts, 0.01, GridAnchor::Open3d, CellOrder::FirstOccurrence).unwrap();
+        assert_eq!(g.counts, vec![2, 1]);
+        assert_eq!(g.point_to_voxel, vec![0, 1, 0]);
     }
 }

@@ -158,6 +158,35 @@ fn radius_search_matches_brute_force_with_limits() {
     for (list, query) in small.iter().zip(&queries[..7]) {
         assert_same(list, &tree.within_sorted(*query, 0.1, None));
     }
+    // Padded tables (grouped and small batches) hold the same rows, truncated and padded.
+    for (qs, r, limit) in [
+        (&mixed[..], 0.1, 20),
+        (&mixed[..], 0.3, 7),
+        (&queries[..9], 0.1, 3),
+    ] {
+        let pad = points.len() as i64;
+        let full = tree.within_batch_padded(qs, r, limit, pad, false);
+        let fit = tree.within_batch_padded(qs, r, limit, pad, true);
+        assert_eq!(full.width, limit);
+        let widest = qs
+            .iter()
+            .map(|q| tree.within_sorted(*q, r, Some(limit)).len())
+            .max()
+            .unwrap();
+        assert_eq!(fit.width, widest);
+        for (q, query) in qs.iter().enumerate() {
+            let single: Vec<i64> = tree
+                .within_sorted(*query, r, Some(limit))
+                .iter()
+                .map(|n| i64::from(n.index))
+                .collect();
+            for table in [&full, &fit] {
+                let row = &table.indices[q * table.width..(q + 1) * table.width];
+                assert_eq!(&row[..single.len()], &single[..], "query {q}");
+                assert!(row[single.len()..].iter().all(|&i| i == pad));
+            }
+        }
+    }
     // Unchecked radius: negative / NaN matches nothing.
     assert!(tree.within_sorted([0.0; 3], -1.0, None).is_empty());
     assert!(tree.within_sorted([0.0; 3], f32::NAN, None).is_empty());
