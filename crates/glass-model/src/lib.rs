@@ -12,6 +12,8 @@
 
 pub mod checkpoint;
 pub mod config;
+pub mod depth_anything;
+pub mod dinov2;
 pub mod error;
 pub mod fusion;
 pub mod image_backbone;
