@@ -9,6 +9,7 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::dinov2::Dinov2Config;
 use crate::error::{config_err, ModelError, Result};
 use crate::layers::norm::group_norm_groups;
 
@@ -36,6 +37,145 @@ pub struct ModelConfig {
     pub transformer: TransformerConfig,
     /// Image size and the patch pyramids.
     pub patches: PatchConfig,
+    /// GLASS's modules (LGE, GDC, DINOv2); absent or all off = 2D3D-MATR.
+    #[serde(default)]
+    pub glass: GlassConfig,
+}
+
+/// `model.glass`: the modules GLASS adds to the 2D3D-MATR core. Each switch is one column of
+/// the paper's ablation table (LGE, GDC, GAT, DINO; see [`MatrConfig::ablation`]).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct GlassConfig {
+    /// Local Geometry Enhancement: normals into the coarse features of both modalities.
+    pub lge: LgeConfig,
+    /// Graph Distribution Consistency over the fine matches.
+    pub gdc: GdcConfig,
+    /// DINOv2 features fused into the coarse image features.
+    pub dino: DinoConfig,
+}
+
+/// `model.glass.lge`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct LgeConfig {
+    /// On or off.
+    pub enabled: bool,
+    /// Neighbours of the Point Normal Estimation Unit's PCA (8).
+    pub normal_k: usize,
+    /// The paper's adaptive k (k = 12 where the mean neighbour distance is above average).
+    pub adaptive_k: bool,
+    /// Hidden width of the Image Normal Prediction Head (two 1x1 convs on the coarse map).
+    pub head_hidden_dim: i64,
+    /// Width of the normal embedding (3 -> e -> e MLP) of both modalities.
+    pub embed_dim: i64,
+    /// Bottleneck width of the fusion MLP `[F, E(N)] -> f -> C`, added to `F`.
+    pub fusion_dim: i64,
+    /// lambda_2 of the total loss (1).
+    pub loss_weight: f64,
+}
+
+impl Default for LgeConfig {
+    fn default() -> Self {
+        Self {
+            enabled: false,
+            normal_k: 8,
+            adaptive_k: false,
+            head_hidden_dim: 128,
+            embed_dim: 64,
+            fusion_dim: 256,
+            loss_weight: 1.0,
+        }
+    }
+}
+
+/// How L_C is reduced over the `m x m` similarity entries.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ConsistencyReduction {
+    /// `||S_I - S_P||_F^2 / m^2`: independent of the number of matches (our default).
+    Mean,
+    /// `||S_I - S_P||_F^2`, the paper's formula as written.
+    Sum,
+}
+
+/// `model.glass.gdc`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct GdcConfig {
+    /// On or off.
+    pub enabled: bool,
+    /// LightGAT refinement of the matched features (off: L_C on the original features).
+    pub gat: bool,
+    /// Neighbours of the 2D and 3D k-NN graphs over the matches, the node itself included (8).
+    pub k: usize,
+    /// At most this many matches (the highest-scoring) enter L_C in training.
+    pub max_matches: i64,
+    /// lambda_3 of the total loss (0.5).
+    pub loss_weight: f64,
+    /// L_C is off before this epoch (10) ...
+    pub warmup_start_epoch: f64,
+    /// ... and ramps linearly to its full weight by this epoch (20).
+    pub warmup_end_epoch: f64,
+    /// Reduction of L_C.
+    pub reduction: ConsistencyReduction,
+}
+
+impl Default for GdcConfig {
+    fn default() -> Self {
+        Self {
+            enabled: false,
+            gat: true,
+            k: 8,
+            max_matches: 512,
+            loss_weight: 0.5,
+            warmup_start_epoch: 10.0,
+            warmup_end_epoch: 20.0,
+            reduction: ConsistencyReduction::Mean,
+        }
+    }
+}
+
+impl GdcConfig {
+    /// Weight factor of L_C at (fractional) `epoch`: 0 before `warmup_start_epoch`, then a
+    /// linear ramp to 1 at `warmup_end_epoch`, 1 after.
+    pub fn warmup_factor(&self, epoch: f64) -> f64 {
+        if epoch < self.warmup_start_epoch {
+            0.0
+        } else if epoch >= self.warmup_end_epoch {
+            1.0
+        } else {
+            (epoch - self.warmup_start_epoch) / (self.warmup_end_epoch - self.warmup_start_epoch)
+        }
+    }
+}
+
+/// `model.glass.dino`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct DinoConfig {
+    /// On or off (needs RGB input).
+    pub enabled: bool,
+    /// The ViT (ViT-L/14 in the paper); weights come from a HF safetensors file (`--dinov2`).
+    pub backbone: Dinov2Config,
+    /// The image is resized to this size (multiples of the patch size) for the ViT.
+    pub input_height: i64,
+    /// See `input_height`.
+    pub input_width: i64,
+    /// Keep the ViT's weights fixed in training (true).
+    pub freeze: bool,
+}
+
+impl Default for DinoConfig {
+    fn default() -> Self {
+        Self {
+            enabled: false,
+            backbone: Dinov2Config::vit_large_14(),
+            input_height: 476,
+            input_width: 644,
+            freeze: true,
+        }
+    }
 }
 
 /// What the image backbone reads.
@@ -339,8 +479,31 @@ impl FineLossConfig {
     }
 }
 
-/// Names accepted by [`MatrConfig::preset`].
-pub const PRESET_NAMES: [&str; 3] = ["paper-7scenes", "paper-rgbdv2", "tiny"];
+/// Names accepted by [`MatrConfig::preset`], besides the ablation rows
+/// `<base>-m1` .. `<base>-m8` of every base preset ([`ABLATION_ROWS`]).
+pub const PRESET_NAMES: [&str; 9] = [
+    "paper-7scenes",
+    "paper-rgbdv2",
+    "tiny",
+    "paper-7scenes-glass",
+    "paper-rgbdv2-glass",
+    "tiny-glass",
+    "paper-7scenes-glass-dino",
+    "paper-rgbdv2-glass-dino",
+    "tiny-glass-dino",
+];
+
+/// The paper's ablation table (RGB-D Scenes v2): row name and switches `[lge, gdc, gat, dino]`.
+pub const ABLATION_ROWS: [(&str, [bool; 4]); 8] = [
+    ("m1", [false, false, false, false]),
+    ("m2", [false, false, false, true]),
+    ("m3", [true, false, false, true]),
+    ("m4", [false, true, false, false]),
+    ("m5", [false, true, true, false]),
+    ("m6", [true, true, true, false]),
+    ("m7", [true, true, false, false]),
+    ("m8", [true, true, true, true]),
+];
 
 impl MatrConfig {
     /// 2D3D-MATR on 7-Scenes (the experiment folder `2d3dmatr.rgbdv2.*`, whose config loads
@@ -382,6 +545,7 @@ impl MatrConfig {
                     pcd_num_points_in_patch: 128,
                     pcd_min_node_size: 5,
                 },
+                glass: GlassConfig::default(),
             },
             matching: MatchingConfig {
                 coarse: CoarseMatchingConfig {
@@ -459,30 +623,97 @@ impl MatrConfig {
         config
     }
 
-    /// A preset by name (see [`PRESET_NAMES`]).
-    pub fn preset(name: &str) -> Result<Self> {
-        match name {
-            "paper-7scenes" => Ok(Self::paper_7scenes()),
-            "paper-rgbdv2" => Ok(Self::paper_rgbdv2()),
-            "tiny" => Ok(Self::tiny()),
-            _ => Err(ModelError::ConfigFile {
-                source_name: name.to_string(),
-                reason: format!("unknown preset; known presets: {}", PRESET_NAMES.join(", ")),
-            }),
+    /// This config with GLASS's modules switched as given. Turning on DINOv2 also switches the
+    /// image input to RGB (the ViT reads ImageNet-normalised RGB).
+    pub fn with_modules(mut self, lge: bool, gdc: bool, gat: bool, dino: bool) -> Self {
+        let g = &mut self.model.glass;
+        g.lge.enabled = lge;
+        g.gdc.enabled = gdc;
+        g.gdc.gat = gat;
+        g.dino.enabled = dino;
+        if dino {
+            self.model.image_backbone.input = ImageInput::Rgb;
         }
+        self
+    }
+
+    /// The ablation row `row` (`"m1"` .. `"m8"`, see [`ABLATION_ROWS`]) on top of `self`.
+    pub fn ablation(self, row: &str) -> Result<Self> {
+        let (_, [lge, gdc, gat, dino]) = ABLATION_ROWS
+            .iter()
+            .find(|(name, _)| *name == row)
+            .ok_or_else(|| ModelError::ConfigFile {
+                source_name: row.to_string(),
+                reason: "unknown ablation row; rows are m1 .. m8".to_string(),
+            })?;
+        Ok(self.with_modules(*lge, *gdc, *gat, *dino))
+    }
+
+    /// GLASS's module widths for the tiny preset (the paper's are the defaults).
+    fn tiny_glass_widths(mut self) -> Self {
+        let g = &mut self.model.glass;
+        g.lge.head_hidden_dim = 16;
+        g.lge.embed_dim = 8;
+        g.lge.fusion_dim = 16;
+        g.gdc.max_matches = 128;
+        g.dino.backbone = Dinov2Config::tiny();
+        g.dino.input_height = 98;
+        g.dino.input_width = 126;
+        self
+    }
+
+    fn base_preset(name: &str) -> Option<Self> {
+        match name {
+            "paper-7scenes" => Some(Self::paper_7scenes()),
+            "paper-rgbdv2" => Some(Self::paper_rgbdv2()),
+            "tiny" => Some(Self::tiny().tiny_glass_widths()),
+            _ => None,
+        }
+    }
+
+    /// A preset by name (see [`PRESET_NAMES`]): a base (`paper-7scenes`, `paper-rgbdv2`,
+    /// `tiny`: 2D3D-MATR), `<base>-glass` (LGE + GDC + GAT, no DINOv2: the paper's
+    /// "Ours w/o DINOv2"), `<base>-glass-dino` (all four: the paper's full model) or an
+    /// ablation row `<base>-m1` .. `<base>-m8`.
+    pub fn preset(name: &str) -> Result<Self> {
+        let unknown = || ModelError::ConfigFile {
+            source_name: name.to_string(),
+            reason: format!(
+                "unknown preset; known presets: {}, and <base>-m1 .. <base>-m8 for the bases \
+                 paper-7scenes, paper-rgbdv2, tiny",
+                PRESET_NAMES.join(", ")
+            ),
+        };
+        if let Some(config) = Self::base_preset(name) {
+            return Ok(config);
+        }
+        if let Some(base) = name.strip_suffix("-glass-dino") {
+            let config = Self::base_preset(base).ok_or_else(unknown)?;
+            return Ok(config.with_modules(true, true, true, true));
+        }
+        if let Some(base) = name.strip_suffix("-glass") {
+            let config = Self::base_preset(base).ok_or_else(unknown)?;
+            return Ok(config.with_modules(true, true, true, false));
+        }
+        if let Some((base, row)) = name.rsplit_once('-') {
+            if let (Some(config), true) = (Self::base_preset(base), row.starts_with('m')) {
+                return config.ablation(row).map_err(|_| unknown());
+            }
+        }
+        Err(unknown())
     }
 
     /// A preset name, or else a path to a TOML file.
     pub fn from_name_or_file(name_or_path: &str) -> Result<Self> {
-        if PRESET_NAMES.contains(&name_or_path) {
-            return Self::preset(name_or_path);
+        if let Ok(config) = Self::preset(name_or_path) {
+            return Ok(config);
         }
         let path = std::path::Path::new(name_or_path);
         if !path.is_file() {
             return Err(ModelError::ConfigFile {
                 source_name: name_or_path.to_string(),
                 reason: format!(
-                    "neither a preset ({}) nor a readable file",
+                    "neither a preset ({}, <base>-m1 .. <base>-m8) nor a readable file",
                     PRESET_NAMES.join(", ")
                 ),
             });
@@ -523,6 +754,7 @@ impl MatrConfig {
 
     /// Checks every range and the ties between sections (e.g. image size vs. patch grid).
     pub fn validate(&self) -> Result<()> {
+        self.validate_glass()?;
         let m = &self.model;
         let ib = &m.image_backbone;
         positive("model.image_backbone.init_dim", ib.init_dim)?;
@@ -624,6 +856,78 @@ impl MatrConfig {
                 ),
                 "must be positive",
             ));
+        }
+        Ok(())
+    }
+
+    fn validate_glass(&self) -> Result<()> {
+        let g = &self.model.glass;
+        positive("model.glass.lge.head_hidden_dim", g.lge.head_hidden_dim)?;
+        positive("model.glass.lge.embed_dim", g.lge.embed_dim)?;
+        positive("model.glass.lge.fusion_dim", g.lge.fusion_dim)?;
+        if g.lge.normal_k < 3 {
+            return Err(config_err(
+                "model.glass.lge.normal_k",
+                g.lge.normal_k,
+                "a PCA normal needs at least 3 neighbours",
+            ));
+        }
+        if g.gdc.k == 0 {
+            return Err(config_err("model.glass.gdc.k", 0, "must be at least 1"));
+        }
+        if g.gdc.max_matches < 2 {
+            return Err(config_err(
+                "model.glass.gdc.max_matches",
+                g.gdc.max_matches,
+                "L_C needs at least 2 matches",
+            ));
+        }
+        for (name, v) in [
+            ("lge.loss_weight", g.lge.loss_weight),
+            ("gdc.loss_weight", g.gdc.loss_weight),
+            ("gdc.warmup_start_epoch", g.gdc.warmup_start_epoch),
+            ("gdc.warmup_end_epoch", g.gdc.warmup_end_epoch),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(config_err(
+                    &format!("model.glass.{name}"),
+                    v,
+                    "must be finite and >= 0",
+                ));
+            }
+        }
+        if g.gdc.warmup_end_epoch < g.gdc.warmup_start_epoch {
+            return Err(config_err(
+                "model.glass.gdc.warmup_end_epoch",
+                g.gdc.warmup_end_epoch,
+                format!(
+                    "must not be before warmup_start_epoch = {}",
+                    g.gdc.warmup_start_epoch
+                ),
+            ));
+        }
+        if g.dino.enabled {
+            if self.model.image_backbone.input != ImageInput::Rgb {
+                return Err(config_err(
+                    "model.glass.dino.enabled",
+                    true,
+                    "DINOv2 reads RGB: set model.image_backbone.input = \"rgb\"",
+                ));
+            }
+            g.dino.backbone.validate()?;
+            let patch = g.dino.backbone.patch_size;
+            for (name, v) in [
+                ("input_height", g.dino.input_height),
+                ("input_width", g.dino.input_width),
+            ] {
+                if v <= 0 || v % patch != 0 {
+                    return Err(config_err(
+                        &format!("model.glass.dino.{name}"),
+                        v,
+                        format!("must be a positive multiple of the patch size {patch}"),
+                    ));
+                }
+            }
         }
         Ok(())
     }

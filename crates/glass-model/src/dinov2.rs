@@ -785,15 +785,7 @@ impl Dinov2 {
     /// first offending key.
     pub fn load(path: &FsPath, config: &Dinov2Config, device: Device) -> Result<Self> {
         let mut model = Self::new(config, device)?;
-        let file = read_tensor_file(path)?;
-        let mut tensors = file.tensors;
-        if tensors.keys().any(|k| k.starts_with("dinov2.")) {
-            tensors = tensors
-                .into_iter()
-                .filter_map(|(k, t)| k.strip_prefix("dinov2.").map(|s| (s.to_string(), t)))
-                .collect();
-        }
-        let tensors = to_published_layout(tensors, path)?;
+        let tensors = read_hf_weights(path)?;
         load_strict(&mut model.vs, &tensors, path)?;
         Ok(model)
     }
@@ -838,6 +830,20 @@ impl Dinov2 {
     pub fn patch_feature_map(&self, pixel_values: &Tensor) -> Result<Tensor> {
         self.net.patch_feature_map(pixel_values)
     }
+}
+
+/// The weights of a HF DINOv2 `model.safetensors` under their published names (see the module
+/// docs): a `dinov2.` prefix stripped (other keys of such a file dropped), transformers 5 names
+/// renamed.
+pub fn read_hf_weights(path: &FsPath) -> Result<BTreeMap<String, Tensor>> {
+    let mut tensors = read_tensor_file(path)?.tensors;
+    if tensors.keys().any(|k| k.starts_with("dinov2.")) {
+        tensors = tensors
+            .into_iter()
+            .filter_map(|(k, t)| k.strip_prefix("dinov2.").map(|s| (s.to_string(), t)))
+            .collect();
+    }
+    to_published_layout(tensors, path)
 }
 
 /// The published (transformers 4) name of a transformers 5 DINOv2 key, the reverse of the

@@ -32,6 +32,9 @@ pub struct ImageFeatures {
     pub latent_s2: Tensor,
     /// `(1, out, H, W)`: the fine features (before L2 normalisation).
     pub fine: Tensor,
+    /// `(1, 3, H/8, W/8)` unit normals predicted from `coarse` by GLASS's Image Normal
+    /// Prediction Head (set by the model when LGE is on).
+    pub normals: Option<Tensor>,
 }
 
 /// The ResNet-FPN image backbone.
@@ -151,6 +154,7 @@ impl ImageBackbone {
             latent_s3,
             latent_s2,
             fine,
+            normals: None,
         })
     }
 }

@@ -226,12 +226,18 @@ fn fine_recall(pos_masks: &Tensor, feat_dists: &Tensor) -> Tensor {
 /// The losses of one sample.
 #[derive(Debug)]
 pub struct LossOutput {
-    /// `weight_c * coarse + weight_f * fine` (scalar).
+    /// `coarse + fine + normal + consistency` (scalar): lambda_1 L_match + lambda_2 L_N +
+    /// lambda_3 L_C, each term below already weighted.
     pub total: Tensor,
     /// Weighted coarse loss (scalar).
     pub coarse: Tensor,
     /// Weighted fine loss (scalar).
     pub fine: Tensor,
+    /// Weighted normal loss L_N of GLASS's LGE (scalar; 0 when LGE is off).
+    pub normal: Tensor,
+    /// Weighted (and warm-up scaled) consistency loss L_C of GLASS's GDC (scalar; 0 when GDC is
+    /// off or still warming up).
+    pub consistency: Tensor,
     /// Fine recall (scalar, no gradient).
     pub fine_recall: Tensor,
 }

@@ -5,11 +5,17 @@
 use tch::nn::VarStore;
 use tch::{Device, Kind, Tensor};
 
+use std::path::Path as FsPath;
+
 use crate::config::MatrConfig;
-use crate::error::{input_err, Result};
+use crate::dinov2::{read_hf_weights, Dinov2Net};
+use crate::error::{input_err, ModelError, Result};
 use crate::fusion::{image_tokens, normalized_grid, CrossModalFusion, FusedTokens};
-use crate::image_backbone::{ImageBackbone, ImageFeatures};
+use crate::gdc::{consistency_loss, Gdc, MatchedKeypoints};
+use crate::image_backbone::{resize_bilinear, ImageBackbone, ImageFeatures};
+use crate::layers::conv::{Conv2d, ConvSpec};
 use crate::layers::l2_normalize;
+use crate::lge::{normal_loss, normal_tokens, Lge};
 use crate::loss::{
     coarse_loss, fine_loss, CoarseGroundTruth, FineLossInputs, FinePairs, LossOutput,
 };
@@ -21,6 +27,10 @@ use crate::pyramid::{image_node_features, FeaturePyramid};
 
 /// Root names of the four modules, as in the reference's state dict.
 pub const MODULE_NAMES: [&str; 4] = ["img_backbone", "pcd_backbone", "transformer", "img_pyramid"];
+
+/// Root names of GLASS's modules (present when switched on): `dino` holds the ViT under
+/// `dino.vit` (HF `Dinov2Model` names) and its projection `dino.proj`.
+pub const GLASS_MODULE_NAMES: [&str; 3] = ["lge", "gdc", "dino"];
 
 /// One sample's network input.
 #[derive(Debug)]
@@ -78,12 +88,24 @@ pub struct TrainingTargets {
     pub intrinsics: Tensor,
     /// `(4, 4)` cloud-to-camera transform.
     pub cloud_to_camera: Tensor,
+    /// Pseudo-normal labels of the coarse image map (GLASS's LGE; required when it is on).
+    pub normal_labels: Option<NormalLabels>,
+}
+
+/// Pseudo-normal labels `N_I'` on the coarse image grid `(h, w)` = `(H/8, W/8)`.
+#[derive(Debug)]
+pub struct NormalLabels {
+    /// `(h * w, 3)` float unit normals, row-major.
+    pub normals: Tensor,
+    /// `(h * w)` bool: cells with a label.
+    pub valid: Tensor,
 }
 
 /// Parameter counts per module.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct ParameterCounts {
-    /// `(module, trainable parameters)` in [`MODULE_NAMES`] order.
+    /// `(module, trainable parameters)` in [`MODULE_NAMES`] order, then the GLASS modules
+    /// that are present ([`GLASS_MODULE_NAMES`]).
     pub modules: Vec<(String, i64)>,
     /// All trainable parameters (buffers such as the kernel points excluded).
     pub total: i64,
@@ -110,6 +132,16 @@ pub struct Matr {
     pcd_backbone: PointBackbone,
     transformer: CrossModalFusion,
     img_pyramid: FeaturePyramid,
+    lge: Option<Lge>,
+    gdc: Option<Gdc>,
+    dino: Option<DinoBranch>,
+}
+
+/// The DINOv2 branch: the ViT and a 1x1 projection of its patch features onto the coarse map.
+#[derive(Debug)]
+struct DinoBranch {
+    vit: Dinov2Net,
+    proj: Conv2d,
 }
 
 impl Matr {
@@ -135,6 +167,30 @@ impl Matr {
             m.transformer.output_dim,
             m.patches.num_levels,
         )?;
+        let g = &m.glass;
+        let coarse_img_dim = 4 * m.image_backbone.init_dim;
+        let lge = g.lge.enabled.then(|| {
+            Lge::new(
+                &(&root / "lge"),
+                &g.lge,
+                coarse_img_dim,
+                m.point_backbone.coarse_dim(),
+            )
+        });
+        let gdc = g
+            .gdc
+            .enabled
+            .then(|| Gdc::new(&(&root / "gdc"), &g.gdc, m.image_backbone.output_dim));
+        let dino = if g.dino.enabled {
+            let p = &root / "dino";
+            let hidden = g.dino.backbone.hidden_size;
+            Some(DinoBranch {
+                vit: Dinov2Net::new(&(&p / "vit"), &g.dino.backbone)?,
+                proj: Conv2d::new(&(&p / "proj"), hidden, coarse_img_dim, ConvSpec::k(1)),
+            })
+        } else {
+            None
+        };
         Ok(Self {
             config: config.clone(),
             vs,
@@ -142,6 +198,66 @@ impl Matr {
             pcd_backbone,
             transformer,
             img_pyramid,
+            lge,
+            gdc,
+            dino,
+        })
+    }
+
+    /// Loads DINOv2 weights (a HF `Dinov2Model` `model.safetensors`, see [`crate::dinov2`])
+    /// into the DINOv2 branch. Every ViT weight must be in the file with its shape and the file
+    /// must hold no other weight; errors name the file and the key. Errors when the config has
+    /// no DINOv2 branch.
+    pub fn load_dinov2(&mut self, path: &FsPath) -> Result<()> {
+        let err = |reason: String| ModelError::Checkpoint {
+            path: path.to_path_buf(),
+            reason,
+        };
+        if self.dino.is_none() {
+            return Err(err(
+                "this config has no DINOv2 branch (model.glass.dino.enabled = false)".to_string(),
+            ));
+        }
+        let tensors = read_hf_weights(path)?;
+        let prefix = "dino.vit.";
+        let mut vars: Vec<(String, Tensor)> = self
+            .vs
+            .variables()
+            .into_iter()
+            .filter_map(|(n, t)| n.strip_prefix(prefix).map(|k| (k.to_string(), t)))
+            .collect();
+        vars.sort_by(|a, b| a.0.cmp(&b.0));
+        for (name, var) in &vars {
+            match tensors.get(name) {
+                None => {
+                    return Err(err(format!(
+                        "DINOv2 tensor {name} (shape {:?}) is missing: does \
+                         model.glass.dino.backbone match the file's config.json?",
+                        var.size()
+                    )))
+                }
+                Some(src) if src.size() != var.size() => {
+                    return Err(err(format!(
+                        "DINOv2 tensor {name}: the config needs shape {:?}, the file has {:?}",
+                        var.size(),
+                        src.size()
+                    )))
+                }
+                Some(_) => {}
+            }
+        }
+        if let Some(extra) = tensors.keys().find(|k| !vars.iter().any(|(n, _)| n == *k)) {
+            return Err(err(format!(
+                "tensor {extra} is not a weight of the configured DINOv2 (a config with fewer \
+                 blocks or other options than the file's?)"
+            )));
+        }
+        let device = self.device();
+        tch::no_grad(|| -> Result<()> {
+            for (name, mut var) in vars {
+                var.f_copy_(&tensors[&name].to_device(device).to_kind(var.kind()))?;
+            }
+            Ok(())
         })
     }
 
@@ -173,8 +289,16 @@ impl Matr {
             .filter(|(_, t)| t.requires_grad())
             .map(|(n, t)| (n, t.numel() as i64))
             .collect();
+        let present = |m: &&&str| match **m {
+            "lge" => self.lge.is_some(),
+            "gdc" => self.gdc.is_some(),
+            "dino" => self.dino.is_some(),
+            _ => true,
+        };
         let modules = MODULE_NAMES
             .iter()
+            .chain(GLASS_MODULE_NAMES.iter())
+            .filter(present)
             .map(|m| {
                 let prefix = format!("{m}.");
                 let n = trainable
@@ -217,7 +341,19 @@ impl Matr {
                 p.image_height, p.image_width
             )));
         }
-        self.img_backbone.forward(image)
+        let mut features = self.img_backbone.forward(image)?;
+        if let Some(dino) = &self.dino {
+            let d = &self.config.model.glass.dino;
+            let pixels = resize_bilinear(image, d.input_height, d.input_width);
+            let patches = dino.vit.patch_feature_map(&pixels)?; // (1, hidden, h14, w14)
+            let s = features.coarse.size();
+            let resized = resize_bilinear(&patches, s[2], s[3]);
+            features.coarse = &features.coarse + dino.proj.forward(&resized);
+        }
+        if let Some(lge) = &self.lge {
+            features.normals = Some(lge.image_normals(&features.coarse));
+        }
+        Ok(features)
     }
 
     /// Stage 2: the point backbone on all-ones input features.
@@ -235,12 +371,24 @@ impl Matr {
         pyramid: &PointPyramid,
     ) -> Result<FusedTokens> {
         let (gh, gw) = self.config.model.patches.grid(0);
-        let img_tokens = image_tokens(&image.coarse, gh, gw); // (1, gh*gw, 4c)
+        let mut img_tokens = image_tokens(&image.coarse, gh, gw); // (1, gh*gw, 4c)
         let img_pixels = normalized_grid(gh, gw, self.device()).unsqueeze(0); // (1, gh*gw, 2)
+        let mut pcd_tokens = points.coarse.unsqueeze(0); // (1, N3, 16c)
+        if let Some(lge) = &self.lge {
+            let (Some(img_normals), Some(pcd_normals)) = (&image.normals, &pyramid.coarse_normals)
+            else {
+                return Err(input_err(
+                    "LGE needs the image normals of image_stage and the coarse-node normals of \
+                     the point pyramid (PointPyramid::with_coarse_normals)",
+                ));
+            };
+            img_tokens = lge.fuse_image(&img_tokens, &normal_tokens(img_normals, gh, gw));
+            pcd_tokens = lge.fuse_points(&pcd_tokens, &pcd_normals.unsqueeze(0));
+        }
         self.fuse(
             &img_tokens,
             &img_pixels,
-            &points.coarse.unsqueeze(0),
+            &pcd_tokens,
             &pyramid.points[3].unsqueeze(0),
         )
     }
@@ -315,7 +463,7 @@ impl Matr {
             &img_patches.node_levels,
             &self.config.matching.coarse,
         );
-        let fine = fine_matching(
+        let mut fine = fine_matching(
             &features.img_feats_f,
             &features.pcd_feats_f,
             &coarse,
@@ -323,12 +471,56 @@ impl Matr {
             &pcd_patches,
             &self.config.matching.fine,
         );
+        if self.gdc.is_some() && self.config.model.glass.gdc.gat && !fine.is_empty() {
+            let (img_ref, pcd_ref) = self.refine_matches(features, pyramid, &fine)?;
+            fine.scores = (l2_normalize(&img_ref, 1) * l2_normalize(&pcd_ref, 1)).sum_dim_intlist(
+                1,
+                false,
+                Kind::Float,
+            );
+        }
         Ok(MatrMatches {
             img_patches,
             pcd_patches,
             coarse,
             fine,
         })
+    }
+
+    /// GDC over `matches`: the refined `(C, C_f)` image and point features of the matched
+    /// pixels and points (the normalised fine features when GDC has no LightGAT).
+    pub fn refine_matches(
+        &self,
+        features: &MatrFeatures,
+        pyramid: &PointPyramid,
+        matches: &FineMatches,
+    ) -> Result<(Tensor, Tensor)> {
+        let gdc = self
+            .gdc
+            .as_ref()
+            .ok_or_else(|| input_err("this config has no GDC module"))?;
+        let width = self.config.model.patches.image_width;
+        let img_feats = features.img_feats_f.index_select(0, &matches.img_pixels);
+        let pcd_feats = features.pcd_feats_f.index_select(0, &matches.pcd_points);
+        let hw = matches.pixels_hw(width).to_device(Device::Cpu);
+        let hw: Vec<i64> = Vec::try_from(hw.view([-1]))?;
+        let pixels_uv: Vec<[f32; 2]> = hw
+            .chunks_exact(2)
+            .map(|p| [p[1] as f32, p[0] as f32])
+            .collect();
+        let xyz = pyramid.points[0]
+            .index_select(0, &matches.pcd_points)
+            .to_device(Device::Cpu)
+            .to_kind(Kind::Float);
+        let xyz: Vec<f32> = Vec::try_from(xyz.view([-1]))?;
+        let points_m: Vec<[f32; 3]> = xyz.chunks_exact(3).map(|p| [p[0], p[1], p[2]]).collect();
+        let refined = gdc.refine(&MatchedKeypoints {
+            img_feats: &img_feats,
+            pcd_feats: &pcd_feats,
+            pixels_uv: &pixels_uv,
+            points_m: &points_m,
+        })?;
+        Ok((refined.img_feats, refined.pcd_feats))
     }
 
     /// Inference: features then matches, without gradients.
@@ -340,12 +532,15 @@ impl Matr {
         })
     }
 
-    /// The training losses of one sample from its features.
+    /// The training losses of one sample from its features at (fractional) `epoch` (the GDC
+    /// warm-up): lambda_1 (coarse + fine) + lambda_2 L_N (LGE) + lambda_3 L_C (GDC, over the
+    /// highest-scoring predicted fine matches, at most `gdc.max_matches`).
     pub fn loss(
         &self,
         features: &MatrFeatures,
         pyramid: &PointPyramid,
         targets: &TrainingTargets,
+        epoch: f64,
     ) -> Result<LossOutput> {
         let lc = &self.config.loss;
         let coarse = coarse_loss(
@@ -369,11 +564,61 @@ impl Matr {
         let (fine, fine_recall) = fine_loss(&inputs, &targets.fine_pairs, &lc.fine)?;
         let coarse = coarse * lc.coarse.weight;
         let fine = fine * lc.fine.weight;
+        let normal = self.normal_loss(features, targets)?;
+        let consistency = self.consistency_loss(features, pyramid, targets, epoch)?;
         Ok(LossOutput {
-            total: &coarse + &fine,
+            total: &coarse + &fine + &normal + &consistency,
             coarse,
             fine,
+            normal,
+            consistency,
             fine_recall,
         })
+    }
+
+    /// lambda_2 L_N (0 without LGE).
+    fn normal_loss(&self, features: &MatrFeatures, targets: &TrainingTargets) -> Result<Tensor> {
+        let Some(predicted) = &features.image.normals else {
+            return Ok(self.zero());
+        };
+        let labels = targets.normal_labels.as_ref().ok_or_else(|| {
+            input_err("LGE is on: the training targets need normal labels (normal_labels)")
+        })?;
+        let weight = self.config.model.glass.lge.loss_weight;
+        Ok(normal_loss(predicted, &labels.normals, &labels.valid)? * weight)
+    }
+
+    /// lambda_3 * warm-up(epoch) * L_C (0 without GDC, during the warm-up, or with < 2 matches).
+    fn consistency_loss(
+        &self,
+        features: &MatrFeatures,
+        pyramid: &PointPyramid,
+        targets: &TrainingTargets,
+        epoch: f64,
+    ) -> Result<Tensor> {
+        let g = &self.config.model.glass.gdc;
+        let factor = g.warmup_factor(epoch);
+        if self.gdc.is_none() || factor == 0.0 {
+            return Ok(self.zero());
+        }
+        let valid_pixels = targets.depth_mm.gt(0.0).view([-1]).to_device(self.device());
+        let matches = tch::no_grad(|| self.matching_stage(features, pyramid, Some(&valid_pixels)))?;
+        let fine = matches.fine;
+        if fine.len() < 2 {
+            return Ok(self.zero());
+        }
+        let keep = fine.len().min(g.max_matches);
+        let (_, order) = fine.scores.topk(keep, 0, true, true);
+        let top = FineMatches {
+            img_pixels: fine.img_pixels.index_select(0, &order),
+            pcd_points: fine.pcd_points.index_select(0, &order),
+            scores: fine.scores.index_select(0, &order),
+        };
+        let (img, pcd) = self.refine_matches(features, pyramid, &top)?;
+        Ok(consistency_loss(&img, &pcd, g.reduction) * (g.loss_weight * factor))
+    }
+
+    fn zero(&self) -> Tensor {
+        Tensor::zeros([], (Kind::Float, self.device()))
     }
 }

@@ -12,11 +12,13 @@
 //! | `decoder2` interp ++ enc2 -> Unary(12c -> 4c) | N1 | 4c |
 //! | `decoder1` interp ++ enc1 -> Unary(6c -> 2c), `out_proj` Linear(2c -> out) | N0 | out: fine |
 
+use glass_geometry::knn::KdTree3;
+use glass_geometry::normals::{estimate_normals_with_tree, NeighbourhoodSize, NormalsConfig};
 use glass_geometry::pyramid::{GraphPyramid, NeighbourTable};
 use tch::nn::Path;
 use tch::{Device, Kind, Tensor};
 
-use crate::config::PointBackboneConfig;
+use crate::config::{LgeConfig, PointBackboneConfig};
 use crate::error::{input_err, Result};
 use crate::layers::kpconv::{knn_interpolate, KpBlockSpec, KpConvBlock, KpResidualBlock};
 use crate::layers::linear::{Linear, UnaryBlock};
@@ -35,6 +37,43 @@ pub struct PointPyramid {
     pub subsampling: Vec<Tensor>,
     /// `upsampling[i]`: `(N_i, H)` int64, stage `i` among stage `i + 1`, pad `N_{i+1}`.
     pub upsampling: Vec<Tensor>,
+    /// `(N_3, 3)` float unit normals of the coarse nodes (GLASS's LGE; see
+    /// [`coarse_node_normals`]), `None` for 2D3D-MATR.
+    pub coarse_normals: Option<Tensor>,
+}
+
+/// GLASS's Point Normal Estimation Unit at the coarse nodes: PCA normals of the stage-0 points
+/// over their `normal_k` nearest neighbours (or the paper's adaptive k), oriented towards the
+/// cloud frame's origin (the sensor of a fragment fused in its first camera's frame); each
+/// stage-3 node takes the normal of its nearest stage-0 point. `(N_3,)` unit normals.
+pub fn coarse_node_normals(pyramid: &GraphPyramid, config: &LgeConfig) -> Result<Vec<[f32; 3]>> {
+    let geometry = |e: glass_geometry::GeometryError| input_err(format!("point normals: {e}"));
+    let (stage0, nodes) = match (pyramid.points.first(), pyramid.points.last()) {
+        (Some(s0), Some(s3)) if pyramid.points.len() == NUM_STAGES => (s0, s3),
+        _ => {
+            return Err(input_err(format!(
+                "point normals need a {NUM_STAGES}-stage pyramid, found {} stages",
+                pyramid.points.len()
+            )))
+        }
+    };
+    let neighbours = if config.adaptive_k {
+        NeighbourhoodSize::GLASS_ADAPTIVE
+    } else {
+        NeighbourhoodSize::Fixed(config.normal_k)
+    };
+    let normals_config = NormalsConfig {
+        neighbours,
+        viewpoint_m: Some([0.0; 3]),
+    };
+    let tree = KdTree3::new(stage0).map_err(geometry)?;
+    let normals = estimate_normals_with_tree(&tree, &normals_config).map_err(geometry)?;
+    let nearest = tree.knn_batch(nodes, 1).map_err(geometry)?;
+    Ok(nearest
+        .indices
+        .iter()
+        .map(|&i| normals.normals[i as usize])
+        .collect())
 }
 
 fn table_tensor(table: &NeighbourTable, device: Device) -> Tensor {
@@ -78,9 +117,29 @@ impl PointPyramid {
             neighbours,
             subsampling,
             upsampling,
+            coarse_normals: None,
         };
         pyramid.validate()?;
         Ok(pyramid)
+    }
+
+    /// This pyramid with the coarse-node normals `(N_3,)` (see [`coarse_node_normals`]).
+    pub fn with_coarse_normals(mut self, normals: &[[f32; 3]]) -> Result<Self> {
+        if normals.len() as i64 != self.len(NUM_STAGES - 1) {
+            return Err(input_err(format!(
+                "{} coarse-node normals for {} coarse nodes",
+                normals.len(),
+                self.len(NUM_STAGES - 1)
+            )));
+        }
+        let flat: Vec<f32> = normals.iter().flatten().copied().collect();
+        let device = self.points[0].device();
+        self.coarse_normals = Some(
+            Tensor::from_slice(&flat)
+                .view([normals.len() as i64, 3])
+                .to_device(device),
+        );
+        Ok(self)
     }
 
     /// Number of points of stage `stage`.

@@ -148,8 +148,9 @@ fn losses_from_our_ground_truth_match_reference() {
         depth_mm: npy("in_depth").squeeze_dim(0),
         intrinsics: npy("in_intrinsics"),
         cloud_to_camera: npy("in_transform"),
+        normal_labels: None,
     };
-    let losses = model.loss(&features, &pyramid, &targets).unwrap();
+    let losses = model.loss(&features, &pyramid, &targets, 0.0).unwrap();
     let rel = |ours: &Tensor, name: &str| {
         let (a, b) = (ours.double_value(&[]), scalar(name));
         eprintln!("{name}: ours {a} reference {b}");

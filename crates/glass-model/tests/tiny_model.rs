@@ -9,8 +9,8 @@ use glass_geometry::{DepthMap, Intrinsics, Se3};
 use glass_model::config::MatrConfig;
 use glass_model::image_backbone::image_tensor;
 use glass_model::loss::{sample_pair_rows, CoarseGroundTruth, FinePairs};
-use glass_model::model::{MatrInput, TrainingTargets};
-use glass_model::point_backbone::PointPyramid;
+use glass_model::model::{MatrInput, NormalLabels, TrainingTargets};
+use glass_model::point_backbone::{coarse_node_normals, PointPyramid};
 use glass_model::Matr;
 use nalgebra::Vector3;
 use tch::nn::OptimizerConfig;
@@ -125,6 +125,7 @@ fn sample(config: &MatrConfig) -> Sample {
         ])
         .view([3, 3]),
         cloud_to_camera: Tensor::from_slice(&transform).view([4, 4]),
+        normal_labels: Some(plane_normal_labels()),
     };
     // A textured RGB image: stripes that follow the plane.
     let rgb: Vec<u8> = (0..H * W)
@@ -138,13 +139,39 @@ fn sample(config: &MatrConfig) -> Sample {
         })
         .collect();
     let image = image_tensor(&rgb, W, H, config.model.image_backbone.input, Device::Cpu).unwrap();
+    let mut point_pyramid = PointPyramid::from_graph(&pyramid, Device::Cpu).unwrap();
+    if config.model.glass.lge.enabled {
+        let normals = coarse_node_normals(&pyramid, &config.model.glass.lge).unwrap();
+        point_pyramid = point_pyramid.with_coarse_normals(&normals).unwrap();
+    }
     Sample {
         input: MatrInput {
             image,
-            pyramid: PointPyramid::from_graph(&pyramid, Device::Cpu).unwrap(),
+            pyramid: point_pyramid,
         },
         targets,
     }
+}
+
+/// The paper's finite-difference normal of the plane's depth (constant over the image), on the
+/// 12x16 coarse grid.
+fn plane_normal_labels() -> NormalLabels {
+    let (du, dv) = (0.6 / W as f32, 0.2 / H as f32);
+    let n = [-du, -dv, 1.0];
+    let norm = (n[0] * n[0] + n[1] * n[1] + 1.0).sqrt();
+    let n = n.map(|c| c / norm);
+    NormalLabels {
+        normals: Tensor::from_slice(&n).view([1, 3]).repeat([12 * 16, 1]),
+        valid: Tensor::ones([12 * 16], (Kind::Bool, Device::Cpu)),
+    }
+}
+
+/// `tiny-glass` with every fine match kept (score threshold 0), so that GDC has matches even
+/// with random weights.
+fn tiny_glass() -> MatrConfig {
+    let mut config = MatrConfig::preset("tiny-glass").unwrap();
+    config.matching.fine.score_threshold = 0.0;
+    config
 }
 
 #[test]
@@ -196,7 +223,7 @@ fn tiny_shapes_at_every_stage() {
 fn loss_value(model: &Matr, s: &Sample) -> f64 {
     let f = model.features(&s.input).unwrap();
     model
-        .loss(&f, &s.input.pyramid, &s.targets)
+        .loss(&f, &s.input.pyramid, &s.targets, 0.0)
         .unwrap()
         .total
         .double_value(&[])
@@ -208,7 +235,7 @@ fn tiny_gradients_reach_every_parameter() {
     let model = Matr::new(&config, Device::Cpu, 2).unwrap();
     let s = sample(&config);
     let f = model.features(&s.input).unwrap();
-    let losses = model.loss(&f, &s.input.pyramid, &s.targets).unwrap();
+    let losses = model.loss(&f, &s.input.pyramid, &s.targets, 0.0).unwrap();
     assert!(losses.coarse.double_value(&[]) > 0.0 && losses.fine.double_value(&[]) > 0.0);
     losses.total.backward();
     let mut missing = Vec::new();
@@ -246,7 +273,10 @@ fn tiny_one_adam_step_lowers_the_loss() {
     .build(model.var_store_mut(), 1e-3)
     .unwrap();
     let f = model.features(&s.input).unwrap();
-    let loss = model.loss(&f, &s.input.pyramid, &s.targets).unwrap().total;
+    let loss = model
+        .loss(&f, &s.input.pyramid, &s.targets, 0.0)
+        .unwrap()
+        .total;
     opt.backward_step(&loss);
     let after = loss_value(&model, &s);
     eprintln!("loss before {before}, after one step {after}");
@@ -287,7 +317,7 @@ fn tiny_loss_without_fine_pairs_or_positives_stays_finite() {
         pcd_overlaps: Tensor::zeros([0], (Kind::Float, Device::Cpu)),
     };
     let f = model.features(&s.input).unwrap();
-    let l = model.loss(&f, &s.input.pyramid, &s.targets).unwrap();
+    let l = model.loss(&f, &s.input.pyramid, &s.targets, 0.0).unwrap();
     // No anchor has a positive: the reference would return NaN; we return 0.
     assert_eq!(l.total.double_value(&[]), 0.0);
     l.total.backward();
@@ -309,4 +339,92 @@ fn tiny_rejects_inputs_of_the_wrong_size() {
         model.image_stage(&gray).is_err(),
         "an RGB model refuses grey input"
     );
+}
+
+#[test]
+fn tiny_glass_losses_follow_the_warmup_and_reach_the_glass_modules() {
+    let config = tiny_glass();
+    let model = Matr::new(&config, Device::Cpu, 7).unwrap();
+    let s = sample(&config);
+    let f = model.features(&s.input).unwrap();
+    assert_eq!(f.image.normals.as_ref().unwrap().size(), [1, 3, 12, 16]);
+    let early = model.loss(&f, &s.input.pyramid, &s.targets, 0.0).unwrap();
+    assert!(early.normal.double_value(&[]) > 0.0);
+    assert_eq!(
+        early.consistency.double_value(&[]),
+        0.0,
+        "L_C is off before epoch 10"
+    );
+    let mid = model.loss(&f, &s.input.pyramid, &s.targets, 15.0).unwrap();
+    let late = model.loss(&f, &s.input.pyramid, &s.targets, 25.0).unwrap();
+    let (mid_c, late_c) = (
+        mid.consistency.double_value(&[]),
+        late.consistency.double_value(&[]),
+    );
+    assert!(late_c > 0.0, "L_C after the warm-up: {late_c}");
+    assert!(
+        (mid_c - 0.5 * late_c).abs() <= 1e-6 * late_c.max(1.0),
+        "half way: {mid_c} vs {late_c}"
+    );
+    late.total.backward();
+    let vars = model.var_store().variables();
+    for prefix in [
+        "lge.normal_head.",
+        "lge.img_fusion.",
+        "lge.pcd_fusion.",
+        "gdc.img_gat.",
+        "gdc.pcd_gate.",
+    ] {
+        let reached = vars.iter().any(|(name, var)| {
+            name.starts_with(prefix) && {
+                let g = var.grad();
+                g.defined() && g.abs().max().double_value(&[]) > 0.0
+            }
+        });
+        assert!(reached, "no gradient reaches {prefix}*");
+    }
+}
+
+#[test]
+fn tiny_glass_inference_rescores_matches_with_unit_cosines() {
+    let config = tiny_glass();
+    let model = Matr::new(&config, Device::Cpu, 8).unwrap();
+    let s = sample(&config);
+    let (_, m) = model.forward(&s.input).unwrap();
+    assert!(m.fine.len() > 1);
+    let scores = &m.fine.scores;
+    assert!(scores.abs().max().double_value(&[]) <= 1.0 + 1e-5);
+    assert_eq!(scores.isfinite().all().int64_value(&[]), 1);
+}
+
+#[test]
+fn tiny_glass_needs_point_normals_and_labels() {
+    let config = tiny_glass();
+    let model = Matr::new(&config, Device::Cpu, 9).unwrap();
+    let plain = sample(&MatrConfig::tiny());
+    let err = model.features(&plain.input).unwrap_err().to_string();
+    assert!(err.contains("coarse-node normals"), "{err}");
+    let mut s = sample(&config);
+    s.targets.normal_labels = None;
+    let f = model.features(&s.input).unwrap();
+    let err = model
+        .loss(&f, &s.input.pyramid, &s.targets, 0.0)
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("normal labels"), "{err}");
+}
+
+#[test]
+fn tiny_ablation_rows_build_their_modules() {
+    for (row, [lge, gdc, gat, dino]) in glass_model::config::ABLATION_ROWS {
+        let config = MatrConfig::preset(&format!("tiny-{row}")).unwrap();
+        let model = Matr::new(&config, Device::Cpu, 10).unwrap();
+        let counts = model.parameter_counts().modules;
+        let has = |name: &str| counts.iter().find(|(n, _)| n == name).map(|(_, c)| *c);
+        assert_eq!(has("lge").is_some(), lge, "{row}");
+        // GDC without LightGAT has no weights (L_C on the original features).
+        assert_eq!(has("gdc").is_some(), gdc, "{row}");
+        assert_eq!(has("gdc").is_some_and(|c| c > 0), gdc && gat, "{row}");
+        assert_eq!(has("dino").is_some(), dino, "{row}");
+    }
 }

@@ -11,7 +11,9 @@ use crate::BadInput;
 
 #[derive(Debug, clap::Args)]
 pub struct InfoArgs {
-    /// A preset (paper-7scenes, paper-rgbdv2, tiny) or a TOML config file.
+    /// A preset (paper-7scenes, paper-rgbdv2, tiny; <base>-glass for LGE + GDC without DINOv2,
+    /// <base>-glass-dino for the full GLASS, <base>-m1 .. <base>-m8 for the paper's ablation
+    /// rows) or a TOML config file.
     #[arg(long, default_value = "paper-7scenes")]
     pub config: String,
     /// A glass checkpoint: describe the network of its embedded config instead of --config.
@@ -71,7 +73,29 @@ pub fn run(args: &InfoArgs) -> Result<()> {
         return Ok(());
     }
     let c = model.config();
-    println!("glass network (2D3D-MATR core), config {source}");
+    let g = &model.config().model.glass;
+    let modules: Vec<&str> = [
+        (g.lge.enabled, "LGE"),
+        (
+            g.gdc.enabled,
+            if g.gdc.gat {
+                "GDC + LightGAT"
+            } else {
+                "GDC (no GAT)"
+            },
+        ),
+        (g.dino.enabled, "DINOv2"),
+    ]
+    .iter()
+    .filter(|(on, _)| *on)
+    .map(|(_, name)| *name)
+    .collect();
+    let modules = if modules.is_empty() {
+        "2D3D-MATR core".to_string()
+    } else {
+        format!("2D3D-MATR core + {}", modules.join(" + "))
+    };
+    println!("glass network ({modules}), config {source}");
     println!(
         "  image {}x{} ({:?} input), image backbone width {}, point backbone width {}, transformer d = {} x {} blocks",
         c.model.patches.image_width,

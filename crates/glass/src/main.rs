@@ -8,6 +8,7 @@ mod convert_cmd;
 mod demo;
 mod info_cmd;
 mod prepare_cmd;
+mod pseudo_depth_cmd;
 mod synth_cmd;
 mod viz_cmd;
 
@@ -30,6 +31,8 @@ enum Command {
     Synth(synth_cmd::SynthArgs),
     /// Build the 2D3D-MATR benchmark layout from raw 7-Scenes or RGB-D Scenes v2 downloads.
     Prepare(prepare_cmd::PrepareArgs),
+    /// Depth Anything v2 pseudo-depth of every colour image of a raw 7-Scenes tree.
+    PseudoDepth(pseudo_depth_cmd::PseudoDepthArgs),
     /// Draw pictures: ground truth, matches, projections.
     Viz(viz_cmd::VizArgs),
     /// Parameter counts of the network per module and in total.
@@ -71,6 +74,7 @@ fn main() -> ExitCode {
         Command::ConvertCheckpoint(args) => convert_cmd::run(&args),
         Command::Viz(args) => viz_cmd::run(&args),
         Command::Prepare(args) => prepare_cmd::run(&args),
+        Command::PseudoDepth(args) => pseudo_depth_cmd::run(&args),
         Command::Bench { stage } => match stage {
             BenchStage::Geometry(opts) => bench::geometry::run(&opts),
             BenchStage::Pnp(opts) => bench::pnp::run(&opts),

@@ -22,6 +22,7 @@
 
 pub mod augment;
 pub mod masks;
+pub mod normal_labels;
 pub mod overlap;
 pub mod pairs;
 pub mod patches;
@@ -35,6 +36,10 @@ pub use augment::{augment_cloud, AugmentConfig, AugmentedCloud};
 pub use masks::{
     coarse_masks, fine_masks, sample_fine_pairs, CoarseMaskConfig, CoarseMasks, FineMaskConfig,
     FineMasks, NegativeRule,
+};
+pub use normal_labels::{
+    image_normal_labels, perturb_depth, read_pseudo_depth, DepthSource, NormalLabelMethod,
+    NormalLabels, PseudoDepthKind, PseudoDepthManifest,
 };
 pub use overlap::{patch_correspondences, PatchCorrespondences};
 pub use pairs::{pixel_point_pairs, PixelPointPairs};

@@ -25,7 +25,7 @@ use glass_model::checkpoint::{torch_python, write_tensor_file};
 use glass_model::config::AttentionBlock;
 use glass_model::image_backbone::image_tensor;
 use glass_model::model::{MatrInput, MatrMatches};
-use glass_model::point_backbone::PointPyramid;
+use glass_model::point_backbone::{coarse_node_normals, PointPyramid};
 use glass_model::{checkpoint, Matr, MatrConfig};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -38,7 +38,9 @@ const SEED: u64 = 2026;
 
 #[derive(Debug, Clone, clap::Args)]
 pub struct ModelBenchArgs {
-    /// A preset (paper-7scenes, paper-rgbdv2, tiny) or a TOML config file.
+    /// A preset (paper-7scenes, paper-rgbdv2, tiny, <base>-glass, <base>-glass-dino,
+    /// <base>-m1 .. m8) or a TOML config file. GLASS configs are timed beside their 2D3D-MATR
+    /// baseline (the same config with GLASS's modules off) in the same run.
     #[arg(long, default_value = "paper-7scenes")]
     pub config: String,
     /// A glass checkpoint to time instead (its embedded config is used).
@@ -162,42 +164,47 @@ pub fn run(args: &ModelBenchArgs) -> Result<()> {
     let cloud = room_corner(args.points.max(16));
     let graph = GraphPyramid::build(&cloud, &PyramidConfig::matr(limits))
         .context("building the bench fragment's graph pyramid")?;
-    let input = MatrInput {
-        image,
-        pyramid: PointPyramid::from_graph(&graph, device)?,
-    };
-    let stage_points: Vec<i64> = (0..4).map(|i| input.pyramid.len(i)).collect();
-
+    let glass = &config.model.glass;
+    let has_glass = glass.lge.enabled || glass.gdc.enabled || glass.dino.enabled;
+    let base_pyramid = PointPyramid::from_graph(&graph, device)?;
+    let stage_points: Vec<i64> = (0..4).map(|i| base_pyramid.len(i)).collect();
     let mut results: Vec<(&str, f64, Option<f64>)> = Vec::new();
-    let checksums = tch::no_grad(|| -> Result<(i64, i64, i64, i64)> {
-        // Each stage is fed the previous stages' outputs, computed once (errors surface there).
-        let image_f = model.image_stage(&input.image)?;
-        let (ms, peak) = measure(args.runs, device, || model.image_stage(&input.image));
-        results.push(("image_backbone", ms, peak));
-        let points_f = model.point_stage(&input.pyramid)?;
-        let (ms, peak) = measure(args.runs, device, || model.point_stage(&input.pyramid));
-        results.push(("point_backbone", ms, peak));
-        let tokens = model.transformer_stage(&image_f, &points_f, &input.pyramid)?;
-        let (ms, peak) = measure(args.runs, device, || {
-            model.transformer_stage(&image_f, &points_f, &input.pyramid)
-        });
-        results.push(("transformer", ms, peak));
-        let (ms, peak) = measure(args.runs, device, || model.pyramid_stage(&tokens));
-        results.push(("pyramid", ms, peak));
-        drop((image_f, points_f, tokens));
-        let features = model.features(&input)?;
-        let matches = model.matching_stage(&features, &input.pyramid, None)?;
-        let (ms, peak) = measure(args.runs, device, || {
-            model.matching_stage(&features, &input.pyramid, None)
-        });
-        results.push(("matching", ms, peak));
-        drop(features);
-        let (ms, peak) = measure(args.runs, device, || model.forward(&input));
-        results.push(("forward_total", ms, peak));
-        Ok(match_checksums(&matches, stage_points[0]))
-    })?;
+    let pyramid = if glass.lge.enabled {
+        let normals = coarse_node_normals(&graph, &glass.lge)?;
+        let (ms, peak) = measure(args.runs, device, || coarse_node_normals(&graph, &glass.lge));
+        results.push(("point_normals", ms, peak));
+        PointPyramid::from_graph(&graph, device)?.with_coarse_normals(&normals)?
+    } else {
+        PointPyramid::from_graph(&graph, device)?
+    };
+    let input = MatrInput {
+        image: image.shallow_clone(),
+        pyramid,
+    };
+    let (stages, checksums) = time_stages(&model, &input, args.runs, device)?;
+    results.extend(stages);
+    // GLASS configs: the 2D3D-MATR baseline (the same config with GLASS's modules off) in the
+    // same run, so that the overhead is a ratio of the same machine state.
+    let baseline = if has_glass {
+        let config = config.clone().with_modules(false, false, false, false);
+        let base_model = Matr::new(&config, device, SEED).map_err(|e| BadInput(e.to_string()))?;
+        let base_input = MatrInput {
+            image: image.shallow_clone(),
+            pyramid: base_pyramid,
+        };
+        let (stages, _) = time_stages(&base_model, &base_input, args.runs, device)?;
+        Some(stages)
+    } else {
+        None
+    };
 
     let anchor = if args.no_anchor || args.cuda {
+        None
+    } else if has_glass {
+        eprintln!(
+            "note: the PyTorch anchor transcribes 2D3D-MATR only; GLASS's stages are reported \
+             beside the baseline instead"
+        );
         None
     } else {
         let python = args.python.clone().unwrap_or_else(torch_python);
@@ -230,6 +237,13 @@ pub fn run(args: &ModelBenchArgs) -> Result<()> {
         if let Some(mb) = peak {
             m = m.with_extra("peak_rss_mb", (mb * 10.0).round() / 10.0);
         }
+        if let Some(base) = &baseline {
+            if let Some((_, base_ms, _)) = base.iter().find(|(n, _, _)| *n == name) {
+                m = m
+                    .with_anchor("matr_baseline", Some(*base_ms))
+                    .with_extra("overhead_x", ((ms / base_ms) * 1000.0).round() / 1000.0);
+            }
+        }
         if let Some(a) = &anchor {
             m = m.with_anchor("pytorch", a[name].as_f64());
             if let Some(mb) = a[format!("{name}_peak_mb")].as_f64() {
@@ -261,6 +275,45 @@ pub fn run(args: &ModelBenchArgs) -> Result<()> {
         );
     }
     Ok(())
+}
+
+/// Stage times (name, median ms, peak RSS MB) of one model on one input, each stage fed the
+/// previous stages' outputs computed once, and the match checksums.
+type StageTimes = Vec<(&'static str, f64, Option<f64>)>;
+fn time_stages(
+    model: &Matr,
+    input: &MatrInput,
+    runs: usize,
+    device: Device,
+) -> Result<(StageTimes, (i64, i64, i64, i64))> {
+    let mut results: StageTimes = Vec::new();
+    let n0 = input.pyramid.len(0);
+    tch::no_grad(|| -> Result<_> {
+        let image_f = model.image_stage(&input.image)?;
+        let (ms, peak) = measure(runs, device, || model.image_stage(&input.image));
+        results.push(("image_backbone", ms, peak));
+        let points_f = model.point_stage(&input.pyramid)?;
+        let (ms, peak) = measure(runs, device, || model.point_stage(&input.pyramid));
+        results.push(("point_backbone", ms, peak));
+        let tokens = model.transformer_stage(&image_f, &points_f, &input.pyramid)?;
+        let (ms, peak) = measure(runs, device, || {
+            model.transformer_stage(&image_f, &points_f, &input.pyramid)
+        });
+        results.push(("transformer", ms, peak));
+        let (ms, peak) = measure(runs, device, || model.pyramid_stage(&tokens));
+        results.push(("pyramid", ms, peak));
+        drop((image_f, points_f, tokens));
+        let features = model.features(input)?;
+        let matches = model.matching_stage(&features, &input.pyramid, None)?;
+        let (ms, peak) = measure(runs, device, || {
+            model.matching_stage(&features, &input.pyramid, None)
+        });
+        results.push(("matching", ms, peak));
+        drop(features);
+        let (ms, peak) = measure(runs, device, || model.forward(input));
+        results.push(("forward_total", ms, peak));
+        Ok((results, match_checksums(&matches, n0)))
+    })
 }
 
 /// `(coarse pairs, sum of img * 100000 + pcd, fine pairs, sum of pixel * N0 + point)`: the
