@@ -171,7 +171,9 @@ pub fn run(args: &ModelBenchArgs) -> Result<()> {
     let mut results: Vec<(&str, f64, Option<f64>)> = Vec::new();
     let pyramid = if glass.lge.enabled {
         let normals = coarse_node_normals(&graph, &glass.lge)?;
-        let (ms, peak) = measure(args.runs, device, || coarse_node_normals(&graph, &glass.lge));
+        let (ms, peak) = measure(args.runs, device, || {
+            coarse_node_normals(&graph, &glass.lge)
+        });
         results.push(("point_normals", ms, peak));
         PointPyramid::from_graph(&graph, device)?.with_coarse_normals(&normals)?
     } else {
