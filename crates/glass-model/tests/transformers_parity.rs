@@ -303,3 +303,33 @@ fn small_presets_have_the_published_parameter_counts() {
     let a = DepthAnything::new(&DepthAnythingConfig::small(), Device::Cpu).unwrap();
     assert_eq!(parameter_count(a.var_store()), 24_785_089);
 }
+
+#[test]
+fn the_glass_dino_branch_loads_hf_weights() {
+    let mut config = glass_model::MatrConfig::preset("tiny-glass-dino").unwrap();
+    config.model.glass.dino.backbone =
+        Dinov2Config::from_hf_json(&fixture("dinov2_tiny_config.json")).unwrap();
+    let mut model = glass_model::Matr::new(&config, Device::Cpu, 0).unwrap();
+    let weights = fixture("dinov2_tiny.safetensors");
+    model.load_dinov2(&weights).unwrap();
+    let standalone =
+        Dinov2::load(&weights, &config.model.glass.dino.backbone, Device::Cpu).unwrap();
+    let ours = model.var_store().variables();
+    let theirs = standalone.var_store().variables();
+    let mut compared = 0;
+    for (name, want) in &theirs {
+        let got = &ours[&format!("dino.vit.{name}")];
+        assert!(got.equal(want), "dino.vit.{name} differs from the file");
+        compared += 1;
+    }
+    assert!(compared > 10);
+    // A file of another model: the error names the file and a key.
+    let other = fixture("depth_anything_tiny.safetensors");
+    let err = model.load_dinov2(&other).unwrap_err().to_string();
+    assert!(err.contains("depth_anything_tiny.safetensors"), "{err}");
+    // A model without the branch refuses.
+    let mut plain =
+        glass_model::Matr::new(&glass_model::MatrConfig::tiny(), Device::Cpu, 0).unwrap();
+    let err = plain.load_dinov2(&weights).unwrap_err().to_string();
+    assert!(err.contains("no DINOv2 branch"), "{err}");
+}

@@ -183,22 +183,32 @@ pub fn run(args: &ModelBenchArgs) -> Result<()> {
         image: image.shallow_clone(),
         pyramid,
     };
-    let (stages, checksums) = time_stages(&model, &input, args.runs, device)?;
-    results.extend(stages);
     // GLASS configs: the 2D3D-MATR baseline (the same config with GLASS's modules off) in the
-    // same run, so that the overhead is a ratio of the same machine state.
-    let baseline = if has_glass {
+    // same run, the two timed in alternation (baseline, GLASS, baseline, GLASS) so that a
+    // drift of the machine's state does not land on one of them; per stage the median.
+    let (stages, checksums, baseline) = if has_glass {
         let config = config.clone().with_modules(false, false, false, false);
         let base_model = Matr::new(&config, device, SEED).map_err(|e| BadInput(e.to_string()))?;
         let base_input = MatrInput {
             image: image.shallow_clone(),
             pyramid: base_pyramid,
         };
-        let (stages, _) = time_stages(&base_model, &base_input, args.runs, device)?;
-        Some(stages)
+        let mut ours = Vec::new();
+        let mut theirs = Vec::new();
+        let mut checksums = None;
+        for _ in 0..ALTERNATIONS {
+            theirs.push(time_stages(&base_model, &base_input, args.runs, device)?.0);
+            let (stages, sums) = time_stages(&model, &input, args.runs, device)?;
+            ours.push(stages);
+            checksums = Some(sums);
+        }
+        let sums = checksums.expect("at least one alternation");
+        (median_stages(ours), sums, Some(median_stages(theirs)))
     } else {
-        None
+        let (stages, sums) = time_stages(&model, &input, args.runs, device)?;
+        (stages, sums, None)
     };
+    results.extend(stages);
 
     let anchor = if args.no_anchor || args.cuda {
         None
@@ -316,6 +326,34 @@ fn time_stages(
         results.push(("forward_total", ms, peak));
         Ok((results, match_checksums(&matches, n0)))
     })
+}
+
+/// Rounds of baseline / GLASS timing (see `run`).
+const ALTERNATIONS: usize = 2;
+
+/// Per stage, the median over rounds of the per-round medians (ms) and the largest peak RSS.
+fn median_stages(rounds: Vec<StageTimes>) -> StageTimes {
+    let Some(first) = rounds.first() else {
+        return Vec::new();
+    };
+    first
+        .iter()
+        .map(|(name, _, _)| {
+            let mut ms: Vec<f64> = rounds
+                .iter()
+                .filter_map(|r| r.iter().find(|(n, _, _)| n == name).map(|(_, t, _)| *t))
+                .collect();
+            let peak = rounds
+                .iter()
+                .filter_map(|r| {
+                    r.iter()
+                        .find(|(n, _, _)| n == name)
+                        .and_then(|(_, _, p)| *p)
+                })
+                .reduce(f64::max);
+            (*name, median(&mut ms), peak)
+        })
+        .collect()
 }
 
 /// `(coarse pairs, sum of img * 100000 + pcd, fine pairs, sum of pixel * N0 + point)`: the

@@ -1,0 +1,122 @@
+//! `glass synth` output goes through `glass prepare 7scenes` unchanged and yields train and test
+//! pairs above the 7-Scenes overlap threshold, whose ground truth (glass-data's `gt::compute`)
+//! has pixel-point pairs and positive patch pairs. A small clean render (1 scene, 2 walks of
+//! 50 frames) keeps it within seconds.
+
+use std::process::{Command, Output};
+
+use glass_data::gt::{self, GtConfig};
+use glass_data::matr::MatrBenchmark;
+use glass_geometry::pyramid::{GraphPyramid, PyramidConfig, BENCH_NEIGHBOUR_LIMITS};
+
+fn glass(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_glass"))
+        .args(args)
+        .output()
+        .expect("the glass binary runs")
+}
+
+fn ok(out: &Output) -> String {
+    let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
+    assert!(
+        out.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    stdout
+}
+
+#[test]
+fn synthetic_scenes_prepare_into_pairs_with_ground_truth() {
+    let dir = tempfile::tempdir().unwrap();
+    let raw = dir.path().join("raw");
+    let out = dir.path().join("prepared");
+    let (raw_s, out_s) = (raw.to_str().unwrap(), out.to_str().unwrap());
+    ok(&glass(&[
+        "synth",
+        "--out",
+        raw_s,
+        "--scenes",
+        "1",
+        "--frames",
+        "100",
+        "--sequences",
+        "2",
+        "--seed",
+        "11",
+        "--clean",
+    ]));
+    let report = ok(&glass(&[
+        "prepare",
+        "7scenes",
+        "--raw",
+        raw_s,
+        "--out",
+        out_s,
+        "--pixel-stride",
+        "4",
+    ]));
+    eprintln!("{report}");
+
+    let bench = MatrBenchmark::open(&out).unwrap();
+    let train = bench.read_split("train").unwrap();
+    let test = bench.read_split("test").unwrap();
+    assert!(
+        !train.is_empty() && !test.is_empty(),
+        "{} train, {} test pairs",
+        train.len(),
+        test.len()
+    );
+    let mut overlaps: Vec<f64> = train.iter().chain(&test).map(|e| e.overlap).collect();
+    overlaps.sort_by(f64::total_cmp);
+    eprintln!(
+        "{} train / {} test pairs; overlap min {:.3} median {:.3} max {:.3}",
+        train.len(),
+        test.len(),
+        overlaps[0],
+        overlaps[overlaps.len() / 2],
+        overlaps[overlaps.len() - 1]
+    );
+    assert!(
+        overlaps[0] >= 0.5,
+        "7-Scenes keeps pairs with overlap >= 0.5"
+    );
+
+    // Ground truth of the best pair.
+    let best = train
+        .iter()
+        .chain(&test)
+        .max_by(|a, b| a.overlap.total_cmp(&b.overlap))
+        .unwrap();
+    let sample = bench.load(best).unwrap();
+    let pyramid =
+        GraphPyramid::build(&sample.cloud, &PyramidConfig::matr(BENCH_NEIGHBOUR_LIMITS)).unwrap();
+    let truth = gt::compute(
+        &sample.depth,
+        &sample.intrinsics,
+        &pyramid.points[0],
+        &pyramid.points[3],
+        &best.cloud_to_image,
+        &GtConfig::default(),
+    )
+    .unwrap();
+    let positives = truth
+        .patch_pairs
+        .image_overlaps
+        .iter()
+        .zip(&truth.patch_pairs.point_overlaps)
+        .filter(|(a, b)| a.min(**b) > 0.3)
+        .count();
+    eprintln!(
+        "best pair (overlap {:.3}): {} pixel-point pairs, {} patch pairs, {positives} with overlap > 0.3",
+        best.overlap,
+        truth.pairs.len(),
+        truth.patch_pairs.len()
+    );
+    assert!(
+        truth.pairs.len() > 500,
+        "{} pixel-point pairs",
+        truth.pairs.len()
+    );
+    assert!(positives > 10, "{positives} positive patch pairs");
+}
