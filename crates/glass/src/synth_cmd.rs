@@ -23,8 +23,10 @@ pub struct SynthArgs {
     #[arg(long, default_value_t = 300)]
     pub frames: u32,
     /// Sequences (separate walks) per scene; the last third of them (at least one when there
-    /// are two or more) form TestSplit.txt.
-    #[arg(long, default_value_t = 2)]
+    /// are two or more) form TestSplit.txt. With the default 3, `glass prepare 7scenes` gives
+    /// train (sequence 1), val (sequence 2, the highest-numbered training sequence) and test
+    /// (sequence 3) pairs.
+    #[arg(long, default_value_t = 3)]
     pub sequences: u32,
     /// Seed of every random choice: the same seed gives the same bytes.
     #[arg(long, default_value_t = 0)]

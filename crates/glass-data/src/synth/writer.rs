@@ -53,13 +53,13 @@ pub struct SynthConfig {
 }
 
 impl Default for SynthConfig {
-    /// 4 scenes x 300 frames (2 sequences of 150), 640x480, Kinect v1 intrinsics, all sensor
-    /// effects on.
+    /// 4 scenes x 300 frames (3 sequences of 100: train, val and test once prepared), 640x480,
+    /// Kinect v1 intrinsics, all sensor effects on.
     fn default() -> Self {
         Self {
             scenes: 4,
             frames_per_scene: 300,
-            sequences: 2,
+            sequences: 3,
             seed: 0,
             width: 640,
             height: 480,

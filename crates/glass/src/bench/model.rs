@@ -46,6 +46,10 @@ pub struct ModelBenchArgs {
     /// A glass checkpoint to time instead (its embedded config is used).
     #[arg(long)]
     pub weights: Option<PathBuf>,
+    /// DINOv2 weights (a Hugging Face `Dinov2Model` safetensors file) for configs with the
+    /// DINOv2 branch; without it the branch keeps random weights (timing does not depend on them).
+    #[arg(long)]
+    pub dinov2: Option<PathBuf>,
     /// Intra-op CPU threads of libtorch.
     #[arg(long, default_value_t = 2)]
     pub threads: i32,
@@ -143,7 +147,7 @@ pub fn run(args: &ModelBenchArgs) -> Result<()> {
     } else {
         Device::Cpu
     };
-    let model = match &args.weights {
+    let mut model = match &args.weights {
         Some(path) => checkpoint::load(path, device).map_err(|e| BadInput(e.to_string()))?,
         None => {
             let config =
@@ -151,6 +155,11 @@ pub fn run(args: &ModelBenchArgs) -> Result<()> {
             Matr::new(&config, device, SEED).map_err(|e| BadInput(e.to_string()))?
         }
     };
+    if let Some(path) = &args.dinov2 {
+        model
+            .load_dinov2(path)
+            .map_err(|e| BadInput(format!("--dinov2: {e}")))?;
+    }
     let config = model.config().clone();
     let p = &config.model.patches;
     let (w, h) = (p.image_width as usize, p.image_height as usize);
