@@ -6,10 +6,16 @@
 mod bench;
 mod convert_cmd;
 mod demo;
+mod eval_cmd;
 mod info_cmd;
+mod pictures;
 mod prepare_cmd;
 mod pseudo_depth_cmd;
+mod register_cmd;
+mod registration;
 mod synth_cmd;
+mod train;
+mod train_cmd;
 mod viz_cmd;
 
 use std::process::ExitCode;
@@ -33,6 +39,12 @@ enum Command {
     Prepare(prepare_cmd::PrepareArgs),
     /// Depth Anything v2 pseudo-depth of every colour image of a raw 7-Scenes tree.
     PseudoDepth(pseudo_depth_cmd::PseudoDepthArgs),
+    /// Train the network on a prepared benchmark (writes checkpoints, log.csv; --resume).
+    Train(train_cmd::TrainArgs),
+    /// Evaluate weights on a prepared benchmark split: the paper's per-scene tables.
+    Eval(eval_cmd::EvalArgs),
+    /// Register your own image to your own point cloud: the pose, inliers and pictures.
+    Register(register_cmd::RegisterArgs),
     /// Draw pictures: ground truth, matches, projections.
     Viz(viz_cmd::VizArgs),
     /// Parameter counts of the network per module and in total.
@@ -73,6 +85,9 @@ fn main() -> ExitCode {
         Command::Info(args) => info_cmd::run(&args),
         Command::ConvertCheckpoint(args) => convert_cmd::run(&args),
         Command::Viz(args) => viz_cmd::run(&args),
+        Command::Train(args) => train_cmd::run(&args),
+        Command::Eval(args) => eval_cmd::run(&args),
+        Command::Register(args) => register_cmd::run(&args),
         Command::Prepare(args) => prepare_cmd::run(&args),
         Command::PseudoDepth(args) => pseudo_depth_cmd::run(&args),
         Command::Bench { stage } => match stage {

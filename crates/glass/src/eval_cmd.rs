@@ -1,0 +1,285 @@
+//! `glass eval`: the network and PnP-RANSAC on every pair of a prepared benchmark split, with
+//! the paper's per-scene tables (PIR, IR, FMR, RR, RRE / RTE mean and median) as markdown, and
+//! the same as JSON and CSV; optionally every pair's correspondences.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{Context, Result};
+use glass_data::io::{write_atomic, write_png_rgb};
+use glass_data::matr::MatrBenchmark;
+use glass_geometry::metrics::{EvaluationReport, PairMetrics};
+use glass_geometry::pnp::PnpRansacOptions;
+use glass_geometry::{DepthMap, Intrinsics, Se3};
+use glass_model::model::{MatrInput, TrainingTargets};
+use glass_model::{checkpoint, Matr};
+use indicatif::{ProgressBar, ProgressStyle};
+use nalgebra::Matrix4;
+use tch::{Device, Kind, Tensor};
+
+use crate::pictures::{match_picture, truth_colours};
+use crate::registration::{
+    network_image, pair_metrics, patch_overlaps, register, to_cpu_vec, PairTruth, Registration,
+};
+use crate::train::sample::{build_sample, SampleOptions};
+use crate::BadInput;
+
+#[derive(Debug, clap::Args)]
+pub struct EvalArgs {
+    /// A glass checkpoint (safetensors with its config, e.g. `glass train`'s last.safetensors).
+    #[arg(long)]
+    pub weights: PathBuf,
+    /// A prepared benchmark (`glass prepare` output, or the 2D3D-MATR layout).
+    #[arg(long)]
+    pub data: PathBuf,
+    /// The split to evaluate.
+    #[arg(long, default_value = "test")]
+    pub split: String,
+    /// Write the report as JSON here (atomically).
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+    /// Write the per-scene table as CSV here (atomically).
+    #[arg(long)]
+    pub csv: Option<PathBuf>,
+    /// Write every pair's correspondences (u, v, x, y, z, score, inlier) as CSV into this folder,
+    /// with a match picture per pair (lines green within 30 px of the true projection, red
+    /// otherwise).
+    #[arg(long)]
+    pub dump_correspondences: Option<PathBuf>,
+    /// Evaluate only the first N pairs of the split.
+    #[arg(long)]
+    pub max_pairs: Option<usize>,
+    /// PnP-RANSAC as the paper calls OpenCV (4-point P3P samples, confidence 0.99) instead of
+    /// our Lambda Twist RANSAC.
+    #[arg(long)]
+    pub opencv_pnp: bool,
+    /// Seed of the RANSAC sampler and of the point subsampling.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Run on the first CUDA device.
+    #[arg(long)]
+    pub cuda: bool,
+    /// Intra-op CPU threads of libtorch.
+    #[arg(long, default_value_t = 2)]
+    pub threads: i32,
+}
+
+/// The evaluation of one split.
+#[derive(Debug)]
+pub struct Evaluation {
+    pub report: EvaluationReport,
+    pub pairs: Vec<PairMetrics>,
+    pub seconds: f64,
+    /// Mean seconds per pair in the network and in PnP-RANSAC.
+    pub network_s: f64,
+    pub pnp_s: f64,
+}
+
+fn tensor_f64(t: &Tensor) -> Result<Vec<f64>> {
+    to_cpu_vec(t, Kind::Double)
+}
+
+/// The network image's depth, intrinsics, true pose and fragment points of a built sample.
+struct SampleTruth {
+    depth: DepthMap,
+    intrinsics: Intrinsics,
+    cloud_to_camera: Se3,
+    points: Vec<[f32; 3]>,
+}
+
+fn sample_truth(input: &MatrInput, targets: &TrainingTargets) -> Result<SampleTruth> {
+    let s = targets.depth_mm.size();
+    let depth_m: Vec<f32> = tensor_f64(&targets.depth_mm)?
+        .iter()
+        .map(|mm| (mm / 1000.0) as f32)
+        .collect();
+    let depth = DepthMap::from_metres(s[1] as usize, s[0] as usize, depth_m)?;
+    let k = tensor_f64(&targets.intrinsics)?;
+    let intrinsics = Intrinsics::new(k[0], k[4], k[2], k[5])?;
+    let t = tensor_f64(&targets.cloud_to_camera)?;
+    let cloud_to_camera = Se3::from_matrix_orthonormalised(&Matrix4::from_row_slice(&t))?;
+    let xyz = tensor_f64(&input.pyramid.points[0])?;
+    let points = xyz
+        .chunks_exact(3)
+        .map(|p| [p[0] as f32, p[1] as f32, p[2] as f32])
+        .collect();
+    Ok(SampleTruth {
+        depth,
+        intrinsics,
+        cloud_to_camera,
+        points,
+    })
+}
+
+fn correspondences_csv(r: &Registration) -> String {
+    let mask = r.pose.as_ref().ok().map(|p| &p.inlier_mask);
+    let mut out = String::from("u,v,x_m,y_m,z_m,score,pnp_inlier\n");
+    let c = &r.correspondences;
+    for i in 0..c.pixels.len() {
+        let inlier = mask.map_or(String::new(), |m| u8::from(m[i]).to_string());
+        let [x, y, z] = c.points_m[i];
+        out.push_str(&format!(
+            "{},{},{x},{y},{z},{},{inlier}\n",
+            c.pixels[i].u, c.pixels[i].v, c.scores[i]
+        ));
+    }
+    out
+}
+
+/// Evaluates `model` on `split` of `bench` (at most `max_pairs` pairs), with a progress bar.
+pub fn evaluate(
+    model: &Matr,
+    bench: &MatrBenchmark,
+    split: &str,
+    max_pairs: Option<usize>,
+    pnp: &PnpRansacOptions,
+    seed: u64,
+    dump: Option<&Path>,
+) -> Result<Evaluation> {
+    let start = Instant::now();
+    let mut pairs = bench
+        .read_split(split)
+        .map_err(|e| BadInput(e.to_string()))?;
+    if let Some(n) = max_pairs {
+        pairs.truncate(n);
+    }
+    if pairs.is_empty() {
+        return Err(BadInput(format!(
+            "split {split} of {} has no pairs",
+            bench.root.display()
+        ))
+        .into());
+    }
+    let bar = ProgressBar::new(pairs.len() as u64).with_style(
+        ProgressStyle::with_template("{bar:30} {pos}/{len} pairs, {per_sec}, eta {eta} {msg}")
+            .expect("a valid template"),
+    );
+    let device = model.device();
+    let options = SampleOptions {
+        augment: false,
+        ..SampleOptions::default()
+    };
+    let mut metrics = Vec::with_capacity(pairs.len());
+    let (mut network_s, mut pnp_s) = (0.0, 0.0);
+    for (i, pair) in pairs.iter().enumerate() {
+        let (input, targets) = build_sample(bench, pair, model.config(), &options, seed, device)?;
+        let truth = sample_truth(&input, &targets)?;
+        let registration = register(model, &input, &truth.intrinsics, pnp)?;
+        network_s += registration.network_s;
+        pnp_s += registration.pnp_s;
+        let overlaps = patch_overlaps(&targets.coarse)?;
+        let m = pair_metrics(
+            &registration,
+            &PairTruth {
+                scene: &pair.scene_name,
+                depth: &truth.depth,
+                intrinsics: &truth.intrinsics,
+                cloud_to_camera: &truth.cloud_to_camera,
+                fragment_points: &truth.points,
+                patch_pairs: Some(&overlaps),
+            },
+        );
+        if let Some(dir) = dump {
+            let name = format!("pair_{i:05}.csv");
+            write_atomic(
+                dir.join(name),
+                correspondences_csv(&registration).as_bytes(),
+            )?;
+            let sample = bench.load(pair)?;
+            let (image, k) = network_image(sample.image, &sample.intrinsics, model.config())?;
+            let c = &registration.correspondences;
+            let matches: Vec<_> = c
+                .pixels
+                .iter()
+                .copied()
+                .zip(c.points_m.iter().copied())
+                .collect();
+            let colours = truth_colours(&matches, &truth.cloud_to_camera, &k);
+            let picture = match_picture(
+                &image,
+                &truth.points,
+                &truth.cloud_to_camera,
+                &k,
+                &matches,
+                &colours,
+                300,
+            );
+            write_png_rgb(dir.join(format!("pair_{i:05}.png")), &picture)?;
+        }
+        bar.set_message(format!(
+            "IR {:.1}% {}",
+            100.0 * m.inlier_ratio,
+            if m.registered() { "registered" } else { "" }
+        ));
+        bar.inc(1);
+        metrics.push(m);
+    }
+    bar.finish_and_clear();
+    Ok(Evaluation {
+        report: EvaluationReport::from_pairs(&metrics),
+        network_s: network_s / metrics.len() as f64,
+        pnp_s: pnp_s / metrics.len() as f64,
+        pairs: metrics,
+        seconds: start.elapsed().as_secs_f64(),
+    })
+}
+
+pub fn run(args: &EvalArgs) -> Result<()> {
+    tch::set_num_threads(args.threads.max(1));
+    let device = if args.cuda {
+        if !tch::Cuda::is_available() {
+            return Err(BadInput("--cuda: no CUDA device is available".into()).into());
+        }
+        Device::Cuda(0)
+    } else {
+        Device::Cpu
+    };
+    if !args.weights.is_file() {
+        return Err(BadInput(format!(
+            "--weights {}: no such file",
+            args.weights.display()
+        ))
+        .into());
+    }
+    let model = checkpoint::load(&args.weights, device).map_err(|e| BadInput(e.to_string()))?;
+    let bench = MatrBenchmark::open(&args.data).map_err(|e| BadInput(e.to_string()))?;
+    if let Some(dir) = &args.dump_correspondences {
+        std::fs::create_dir_all(dir)
+            .with_context(|| format!("creating --dump-correspondences {}", dir.display()))?;
+    }
+    let pnp = PnpRansacOptions {
+        seed: args.seed,
+        ..if args.opencv_pnp {
+            PnpRansacOptions::opencv_compatible()
+        } else {
+            PnpRansacOptions::default()
+        }
+    };
+    let eval = evaluate(
+        &model,
+        &bench,
+        &args.split,
+        args.max_pairs,
+        &pnp,
+        args.seed,
+        args.dump_correspondences.as_deref(),
+    )?;
+    println!(
+        "{} pairs of split {} ({}), weights {}, {:.1} s ({:.2} s network + {:.1} ms PnP per pair)",
+        eval.pairs.len(),
+        args.split,
+        args.data.display(),
+        args.weights.display(),
+        eval.seconds,
+        eval.network_s,
+        eval.pnp_s * 1e3
+    );
+    println!("{}", eval.report.to_markdown());
+    if let Some(path) = &args.json {
+        write_atomic(path, eval.report.to_json().as_bytes())?;
+    }
+    if let Some(path) = &args.csv {
+        write_atomic(path, eval.report.to_csv().as_bytes())?;
+    }
+    Ok(())
+}

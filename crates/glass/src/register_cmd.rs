@@ -1,0 +1,240 @@
+//! `glass register`: the user's own image and cloud, no depth, no ground truth. Prints the
+//! pose cloud -> camera (4x4, and quaternion + translation), the inlier count and the RANSAC
+//! confidence; writes the cloud projected with that pose onto the image and the match picture.
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use anyhow::Result;
+use glass_data::formats::read_cloud;
+use glass_data::io::{read_rgb, write_png_rgb};
+use glass_geometry::pnp::PnpRansacOptions;
+use glass_geometry::voxel::{voxel_downsample, CellOrder, GridAnchor};
+use glass_geometry::{Intrinsics, Pixel};
+use glass_model::checkpoint;
+use image::Rgb;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use tch::Device;
+
+use crate::pictures::{match_picture, projection_overlay};
+use crate::registration::{network_image, network_input, register};
+use crate::BadInput;
+
+/// Fewer cloud points than this after voxelisation cannot fill the coarse nodes.
+const MIN_CLOUD_POINTS: usize = 100;
+
+#[derive(Debug, clap::Args)]
+pub struct RegisterArgs {
+    /// The image (PNG or JPEG, any size: it is resized to the network's input size).
+    #[arg(long)]
+    pub image: PathBuf,
+    /// The point cloud (PLY, NPY (N, 3) or XYZ text; metres).
+    #[arg(long)]
+    pub cloud: PathBuf,
+    /// The image's pinhole intrinsics: a 3x3 matrix or `fx fy cx cy`, in the image's pixels.
+    #[arg(long)]
+    pub intrinsics: PathBuf,
+    /// A glass checkpoint (e.g. `glass train`'s last.safetensors).
+    #[arg(long)]
+    pub weights: PathBuf,
+    /// Folder for the pictures (created; files in it are replaced atomically).
+    #[arg(long, default_value = "glass-register")]
+    pub out: PathBuf,
+    /// Voxel size the cloud is subsampled to before the network, m (the network's stage-0
+    /// voxel).
+    #[arg(long, default_value_t = 0.025)]
+    pub voxel_m: f32,
+    /// At most this many cloud points after voxelisation (a seeded random subset beyond it).
+    #[arg(long, default_value_t = 30_000)]
+    pub max_points: usize,
+    /// Seed of the point subset and of RANSAC.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// PnP-RANSAC as the paper calls OpenCV (4-point P3P samples, confidence 0.99).
+    #[arg(long)]
+    pub opencv_pnp: bool,
+    /// Print one JSON line instead of the text report.
+    #[arg(long)]
+    pub json: bool,
+    /// libtorch CPU threads.
+    #[arg(long, default_value_t = 2)]
+    pub threads: i32,
+}
+
+fn bad(what: &str, path: &std::path::Path, e: impl std::fmt::Display) -> anyhow::Error {
+    BadInput(format!("{what} {}: {e}", path.display())).into()
+}
+
+fn check_intrinsics_fit(
+    k: &Intrinsics,
+    width: u32,
+    height: u32,
+    path: &std::path::Path,
+) -> Result<()> {
+    let (w, h) = (width as f64, height as f64);
+    if !(k.cx > 0.0 && k.cx < w && k.cy > 0.0 && k.cy < h) {
+        return Err(BadInput(format!(
+            "--intrinsics {}: the principal point ({}, {}) lies outside the {width}x{height} \
+             image; are these the intrinsics of this image (or of another resolution)?",
+            path.display(),
+            k.cx,
+            k.cy
+        ))
+        .into());
+    }
+    Ok(())
+}
+
+pub fn run(args: &RegisterArgs) -> Result<()> {
+    let start = Instant::now();
+    tch::set_num_threads(args.threads.max(1));
+    for (flag, path) in [
+        ("--image", &args.image),
+        ("--cloud", &args.cloud),
+        ("--intrinsics", &args.intrinsics),
+        ("--weights", &args.weights),
+    ] {
+        if !path.is_file() {
+            return Err(bad(flag, path, "no such file"));
+        }
+    }
+    let model = checkpoint::load(&args.weights, Device::Cpu)
+        .map_err(|e| BadInput(format!("--weights: {e}")))?;
+    let config = model.config().clone();
+    let image = read_rgb(&args.image).map_err(|e| BadInput(e.to_string()))?;
+    let k = Intrinsics::read(&args.intrinsics).map_err(|e| BadInput(e.to_string()))?;
+    check_intrinsics_fit(&k, image.width(), image.height(), &args.intrinsics)?;
+    let raw_cloud = read_cloud(&args.cloud).map_err(|e| BadInput(e.to_string()))?;
+    let mut cloud = voxel_downsample(
+        &raw_cloud,
+        args.voxel_m,
+        GridAnchor::Open3d,
+        CellOrder::FirstOccurrence,
+    )
+    .map_err(|e| bad("--cloud", &args.cloud, e))?;
+    if cloud.len() < MIN_CLOUD_POINTS {
+        return Err(bad(
+            "--cloud",
+            &args.cloud,
+            format!(
+                "{} points after {} m voxelisation, at least {MIN_CLOUD_POINTS} are needed",
+                cloud.len(),
+                args.voxel_m
+            ),
+        ));
+    }
+    if cloud.len() > args.max_points {
+        let mut rng = ChaCha8Rng::seed_from_u64(args.seed);
+        let mut keep = rand::seq::index::sample(&mut rng, cloud.len(), args.max_points).into_vec();
+        keep.sort_unstable();
+        cloud = keep.into_iter().map(|i| cloud[i]).collect();
+    }
+    let (net_image, net_k) = network_image(image.clone(), &k, &config)?;
+    let (_, input) = network_input(&net_image, &cloud, &config, Device::Cpu)?;
+    let pnp = PnpRansacOptions {
+        seed: args.seed,
+        ..if args.opencv_pnp {
+            PnpRansacOptions::opencv_compatible()
+        } else {
+            PnpRansacOptions::default()
+        }
+    };
+    let registration = register(&model, &input, &net_k, &pnp)?;
+    let c = &registration.correspondences;
+    std::fs::create_dir_all(&args.out).map_err(|e| bad("--out", &args.out, e))?;
+    let matches: Vec<(Pixel, [f32; 3])> = c
+        .pixels
+        .iter()
+        .copied()
+        .zip(c.points_m.iter().copied())
+        .collect();
+    let pose = match &registration.pose {
+        Ok(p) => p,
+        Err(reason) => {
+            anyhow::bail!(
+                "no pose: {reason} ({} correspondences from the network); the image and the \
+                 cloud may not show the same place, or the weights do not fit this data",
+                c.pixels.len()
+            );
+        }
+    };
+    let colours: Vec<Rgb<u8>> = pose
+        .inlier_mask
+        .iter()
+        .map(|&inlier| {
+            if inlier {
+                Rgb([40, 220, 60])
+            } else {
+                Rgb([230, 40, 40])
+            }
+        })
+        .collect();
+    let picture = match_picture(
+        &net_image,
+        &cloud,
+        &pose.cloud_to_camera,
+        &net_k,
+        &matches,
+        &colours,
+        300,
+    );
+    write_png_rgb(args.out.join("matches.png"), &picture)?;
+    let overlay = projection_overlay(
+        &image,
+        &cloud,
+        &pose.cloud_to_camera,
+        &k,
+        args.voxel_m as f64,
+    );
+    write_png_rgb(args.out.join("projection.png"), &overlay)?;
+
+    let m = pose.cloud_to_camera.matrix();
+    let q = pose.cloud_to_camera.quaternion();
+    let t = [m[(0, 3)], m[(1, 3)], m[(2, 3)]];
+    let rows: Vec<[f64; 4]> = (0..4)
+        .map(|r| [m[(r, 0)], m[(r, 1)], m[(r, 2)], m[(r, 3)]])
+        .collect();
+    let seconds = start.elapsed().as_secs_f64();
+    if args.json {
+        let v = serde_json::json!({
+            "cloud_to_camera": rows,
+            "quaternion_wxyz": [q.w, q.i, q.j, q.k],
+            "translation_m": t,
+            "inliers": pose.inlier_count,
+            "correspondences": c.pixels.len(),
+            "confidence": pose.confidence,
+            "network_s": registration.network_s,
+            "pnp_s": registration.pnp_s,
+            "seconds": seconds,
+        });
+        println!("{v}");
+    } else {
+        println!("cloud_to_camera (maps cloud points into the camera frame, x right, y down, z forward):");
+        for r in &rows {
+            println!(
+                "  {:>11.6} {:>11.6} {:>11.6} {:>11.6}",
+                r[0], r[1], r[2], r[3]
+            );
+        }
+        println!(
+            "quaternion (w x y z) {:.6} {:.6} {:.6} {:.6}, translation {:.4} {:.4} {:.4} m",
+            q.w, q.i, q.j, q.k, t[0], t[1], t[2]
+        );
+        println!(
+            "{} inliers of {} correspondences, RANSAC confidence {:.4}; {:.2} s (network {:.2} s, PnP {:.1} ms)",
+            pose.inlier_count,
+            c.pixels.len(),
+            pose.confidence,
+            seconds,
+            registration.network_s,
+            registration.pnp_s * 1e3
+        );
+        println!(
+            "wrote {}/matches.png and {}/projection.png",
+            args.out.display(),
+            args.out.display()
+        );
+    }
+    Ok(())
+}

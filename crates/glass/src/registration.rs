@@ -1,0 +1,278 @@
+//! The last step every command shares (`eval`, `register`, `demo`): the network's pixel-point
+//! matches -> PnP-RANSAC -> `cloud_to_camera`, and the paper's metrics of one pair when its
+//! ground truth is known.
+
+use std::time::Instant;
+
+use anyhow::{Context, Result};
+use glass_geometry::metrics::{
+    back_project_pixels, inlier_ratio, PairMetrics, PatchInlierRatios, PatchPairOverlap,
+    RegistrationErrors, INLIER_DISTANCE_M,
+};
+use glass_geometry::pnp::{solve_pnp_ransac, PnpRansacOptions, PnpSolution};
+use glass_geometry::pyramid::{GraphPyramid, PyramidConfig};
+use glass_geometry::{DepthMap, Intrinsics, Pixel, Se3};
+use glass_model::image_backbone::image_tensor;
+use glass_model::loss::CoarseGroundTruth;
+use glass_model::model::{MatrInput, MatrMatches};
+use glass_model::point_backbone::{coarse_node_normals, PointPyramid};
+use glass_model::{Matr, MatrConfig};
+use image::imageops::FilterType;
+use image::RgbImage;
+use tch::{Device, Kind, Tensor};
+
+use crate::BadInput;
+
+/// The config's calibrated neighbour limits of the 4 pyramid stages (bad input without them).
+pub fn neighbour_limits(config: &MatrConfig) -> Result<[usize; 4]> {
+    let limits = config
+        .model
+        .point_backbone
+        .neighbour_limits
+        .clone()
+        .ok_or_else(|| {
+            BadInput(
+                "the config has no model.point_backbone.neighbour_limits: calibrate them on the \
+                 training set (glass_geometry::pyramid::NeighbourCalibration) and write them into \
+                 the TOML config, or use a preset that has them (tiny*)"
+                    .to_string(),
+            )
+        })?;
+    Ok(limits.as_slice().try_into().map_err(|_| {
+        BadInput(format!(
+            "model.point_backbone.neighbour_limits has {} values, 4 are needed",
+            limits.len()
+        ))
+    })?)
+}
+
+/// The intrinsics of an image of `from` = (width, height) resized to `to` (pixel centres at
+/// integer coordinates: `c' = (c + 0.5) s - 0.5`).
+pub fn scale_intrinsics(
+    k: &Intrinsics,
+    from: (usize, usize),
+    to: (usize, usize),
+) -> Result<Intrinsics> {
+    let sx = to.0 as f64 / from.0 as f64;
+    let sy = to.1 as f64 / from.1 as f64;
+    Ok(Intrinsics::new(
+        k.fx * sx,
+        k.fy * sy,
+        (k.cx + 0.5) * sx - 0.5,
+        (k.cy + 0.5) * sy - 0.5,
+    )?)
+}
+
+/// `image` resized (bilinear) to the config's network image size, with its intrinsics.
+pub fn network_image(
+    image: RgbImage,
+    intrinsics: &Intrinsics,
+    config: &MatrConfig,
+) -> Result<(RgbImage, Intrinsics)> {
+    let p = &config.model.patches;
+    let (w, h) = (p.image_width as usize, p.image_height as usize);
+    let from = (image.width() as usize, image.height() as usize);
+    if from == (w, h) {
+        return Ok((image, *intrinsics));
+    }
+    let resized = image::imageops::resize(&image, w as u32, h as u32, FilterType::Triangle);
+    Ok((resized, scale_intrinsics(intrinsics, from, (w, h))?))
+}
+
+/// The graph pyramid of `cloud` (m) with the config's limits, as tensors, with the coarse-node
+/// normals when LGE is on.
+pub fn point_pyramid(
+    cloud: &[[f32; 3]],
+    config: &MatrConfig,
+    device: Device,
+) -> Result<(GraphPyramid, PointPyramid)> {
+    let graph = GraphPyramid::build(cloud, &PyramidConfig::matr(neighbour_limits(config)?))?;
+    let mut pyramid = PointPyramid::from_graph(&graph, device)?;
+    let lge = &config.model.glass.lge;
+    if lge.enabled {
+        pyramid = pyramid.with_coarse_normals(&coarse_node_normals(&graph, lge)?)?;
+    }
+    Ok((graph, pyramid))
+}
+
+/// The network input of an image already at the network size and a cloud.
+pub fn network_input(
+    image: &RgbImage,
+    cloud: &[[f32; 3]],
+    config: &MatrConfig,
+    device: Device,
+) -> Result<(GraphPyramid, MatrInput)> {
+    let (w, h) = (image.width() as usize, image.height() as usize);
+    let tensor = image_tensor(
+        image.as_raw(),
+        w,
+        h,
+        config.model.image_backbone.input,
+        device,
+    )?;
+    let (graph, pyramid) = point_pyramid(cloud, config, device)?;
+    Ok((
+        graph,
+        MatrInput {
+            image: tensor,
+            pyramid,
+        },
+    ))
+}
+
+/// Pixel-point correspondences of one forward pass.
+#[derive(Debug, Clone, Default)]
+pub struct Correspondences {
+    /// Matched pixels, `u` = column, `v` = row, in the network image's pixels.
+    pub pixels: Vec<Pixel>,
+    /// Matched fragment points, m, fragment (cloud) frame.
+    pub points_m: Vec<[f32; 3]>,
+    /// Match scores (cosine of the fine features; GDC's refined ones when it is on).
+    pub scores: Vec<f32>,
+}
+
+/// The network's answer for one image-cloud pair.
+#[derive(Debug)]
+pub struct Registration {
+    /// What the network matched.
+    pub correspondences: Correspondences,
+    /// `(image node, point node)` of every coarse (patch) match.
+    pub patch_pairs: Vec<(usize, usize)>,
+    /// The pose, or why there is none (too few matches, no consensus).
+    pub pose: std::result::Result<PnpSolution, String>,
+    /// Seconds in the network (forward) and in PnP-RANSAC.
+    pub network_s: f64,
+    /// See `network_s`.
+    pub pnp_s: f64,
+}
+
+pub fn to_cpu_vec<T: tch::kind::Element>(t: &Tensor, kind: Kind) -> Result<Vec<T>> {
+    let flat = t
+        .to_device(Device::Cpu)
+        .to_kind(kind)
+        .contiguous()
+        .view([-1]);
+    let n = flat.numel();
+    let mut out = vec![T::ZERO; n];
+    flat.f_copy_data(&mut out, n)
+        .context("reading a tensor back from libtorch")?;
+    Ok(out)
+}
+
+/// The correspondences of `matches` on the input's stage-0 points.
+pub fn correspondences(
+    matches: &MatrMatches,
+    input: &MatrInput,
+    image_width: i64,
+) -> Result<Correspondences> {
+    let hw: Vec<i64> = to_cpu_vec(&matches.fine.pixels_hw(image_width), Kind::Int64)?;
+    let points = input.pyramid.points[0].index_select(0, &matches.fine.pcd_points);
+    let xyz: Vec<f32> = to_cpu_vec(&points, Kind::Float)?;
+    Ok(Correspondences {
+        pixels: hw
+            .chunks_exact(2)
+            .map(|p| Pixel {
+                u: p[1] as f64,
+                v: p[0] as f64,
+            })
+            .collect(),
+        points_m: xyz.chunks_exact(3).map(|p| [p[0], p[1], p[2]]).collect(),
+        scores: to_cpu_vec(&matches.fine.scores, Kind::Float)?,
+    })
+}
+
+/// Runs the network on `input` and PnP-RANSAC on its matches; `intrinsics` are those of the
+/// network image (scaled with it when the image was resized).
+pub fn register(
+    model: &Matr,
+    input: &MatrInput,
+    intrinsics: &Intrinsics,
+    pnp: &PnpRansacOptions,
+) -> Result<Registration> {
+    let start = Instant::now();
+    let (_, matches) = model.forward(input)?;
+    let width = model.config().model.patches.image_width;
+    let correspondences = correspondences(&matches, input, width)?;
+    let img: Vec<i64> = to_cpu_vec(&matches.coarse.img_nodes, Kind::Int64)?;
+    let pcd: Vec<i64> = to_cpu_vec(&matches.coarse.pcd_nodes, Kind::Int64)?;
+    let patch_pairs = img
+        .iter()
+        .zip(&pcd)
+        .map(|(&i, &p)| (i as usize, p as usize))
+        .collect();
+    let network_s = start.elapsed().as_secs_f64();
+    let start = Instant::now();
+    let pose = solve_pnp_ransac(
+        &correspondences.points_m,
+        &correspondences.pixels,
+        intrinsics,
+        pnp,
+    )
+    .map_err(|e| e.to_string());
+    Ok(Registration {
+        correspondences,
+        patch_pairs,
+        pose,
+        network_s,
+        pnp_s: start.elapsed().as_secs_f64(),
+    })
+}
+
+/// The ground-truth patch pairs of a training target as the metrics take them.
+pub fn patch_overlaps(coarse: &CoarseGroundTruth) -> Result<Vec<PatchPairOverlap>> {
+    let img: Vec<i64> = to_cpu_vec(&coarse.img_nodes, Kind::Int64)?;
+    let pcd: Vec<i64> = to_cpu_vec(&coarse.pcd_nodes, Kind::Int64)?;
+    let io: Vec<f64> = to_cpu_vec(&coarse.img_overlaps, Kind::Double)?;
+    let po: Vec<f64> = to_cpu_vec(&coarse.pcd_overlaps, Kind::Double)?;
+    Ok((0..img.len())
+        .map(|i| PatchPairOverlap {
+            image_patch: img[i] as usize,
+            cloud_patch: pcd[i] as usize,
+            image_overlap: io[i],
+            cloud_overlap: po[i],
+        })
+        .collect())
+}
+
+/// What is known of a pair's truth.
+#[derive(Debug)]
+pub struct PairTruth<'a> {
+    /// Scene name (the tables are per scene).
+    pub scene: &'a str,
+    /// Depth of the network image (metres; at the network image's size).
+    pub depth: &'a DepthMap,
+    /// Intrinsics of the network image.
+    pub intrinsics: &'a Intrinsics,
+    /// The true cloud -> camera transform.
+    pub cloud_to_camera: &'a Se3,
+    /// The fragment points (m, cloud frame) for the RMSE.
+    pub fragment_points: &'a [[f32; 3]],
+    /// Ground-truth patch pairs, for PIR (`None`: PIR left out).
+    pub patch_pairs: Option<&'a [PatchPairOverlap]>,
+}
+
+/// The paper's metrics of one registered pair: PIR, IR (5 cm), and the registration errors
+/// when a pose was found.
+pub fn pair_metrics(registration: &Registration, truth: &PairTruth) -> PairMetrics {
+    let c = &registration.correspondences;
+    let camera_points = back_project_pixels(&c.pixels, truth.depth, truth.intrinsics);
+    PairMetrics {
+        scene: truth.scene.to_string(),
+        pir: truth
+            .patch_pairs
+            .map(|gt| PatchInlierRatios::compute(&registration.patch_pairs, gt)),
+        inlier_ratio: inlier_ratio(
+            &c.points_m,
+            &camera_points,
+            truth.cloud_to_camera,
+            INLIER_DISTANCE_M,
+        ),
+        registration: registration.pose.as_ref().ok().map(|p| {
+            RegistrationErrors::compute(
+                truth.fragment_points,
+                truth.cloud_to_camera,
+                &p.cloud_to_camera,
+            )
+        }),
+    }
+}

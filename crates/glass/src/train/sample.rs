@@ -1,0 +1,346 @@
+//! One training sample of the 2D3D-MATR benchmark as network input and targets: the pair loaded
+//! from disk, resized to the config's image size, optionally augmented, with its graph pyramid,
+//! ground truth (glass-data's `gt::compute` on the config's patch grid) and, when GLASS's LGE is
+//! on, the coarse-node normals and the pseudo-normal labels.
+//!
+//! Every random choice is seeded from the `seed` argument (see [`sub_seed`]), so the same seed
+//! gives the same sample.
+
+use std::path::PathBuf;
+
+use anyhow::{anyhow, bail, Context, Result};
+use glass_data::gt::augment::{augment_cloud, AugmentConfig};
+use glass_data::gt::normal_labels::{
+    image_normal_labels, perturb_depth, read_pseudo_depth, NormalLabelMethod,
+};
+use glass_data::gt::{self, GtConfig, PatchGrid};
+use glass_data::matr::{MatrBenchmark, MatrPair};
+use glass_geometry::pyramid::{GraphPyramid, PyramidConfig};
+use glass_geometry::{DepthMap, Intrinsics};
+use glass_model::config::MatrConfig;
+use glass_model::image_backbone::image_tensor;
+use glass_model::loss::{sample_pair_rows, CoarseGroundTruth, FinePairs};
+use glass_model::model::{MatrInput, NormalLabels, TrainingTargets};
+use glass_model::point_backbone::{coarse_node_normals, PointPyramid};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use tch::{Device, Kind, Tensor};
+
+use crate::registration::{neighbour_limits, network_image};
+
+/// How samples are built.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SampleOptions {
+    /// Training augmentation of the cloud (2D3D-MATR's small rigid perturbation and jitter).
+    pub augment: bool,
+    /// Keep at most this many cloud points (a seeded random subset; the reference's 30000).
+    pub max_points: Option<usize>,
+    /// How the pseudo-normal labels are computed from depth.
+    pub label_method: NormalLabelMethod,
+    /// External label depth: a `glass pseudo-depth` folder laid out like the benchmark's
+    /// `data/` (the prediction of `data/<image_file>` at `<dir>/<image_file's folder>/
+    /// <stem>.pseudo_depth.npy`); `None` = the pair's sensor depth.
+    pub label_depth: Option<PathBuf>,
+    /// Standard deviation of the Gaussian noise added to the label depth, m (0 = none).
+    pub depth_noise_sigma_m: f32,
+    /// Fraction of the label depth's pixels masked out (0 = none).
+    pub depth_mask_ratio: f32,
+}
+
+impl Default for SampleOptions {
+    fn default() -> Self {
+        Self {
+            augment: false,
+            max_points: Some(30_000),
+            label_method: NormalLabelMethod::Exact,
+            label_depth: None,
+            depth_noise_sigma_m: 0.0,
+            depth_mask_ratio: 0.0,
+        }
+    }
+}
+
+/// A 64-bit mix of `seed` and `salt` (SplitMix64 finaliser): independent seeds for every
+/// random choice, e.g. `sub_seed(sub_seed(run_seed, epoch), pair_index)`.
+pub fn sub_seed(seed: u64, salt: u64) -> u64 {
+    let mut z = seed
+        .wrapping_add(0x9E37_79B9_7F4A_7C15)
+        .wrapping_add(salt.wrapping_mul(0xBF58_476D_1CE4_E5B9));
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+const SALT_SUBSAMPLE: u64 = 1;
+const SALT_AUGMENT: u64 = 2;
+const SALT_FINE_PAIRS: u64 = 3;
+const SALT_DEPTH: u64 = 4;
+
+/// Nearest-neighbour resize of a depth map (pixel centres aligned, as the image resize).
+fn resize_depth_nearest(depth: &DepthMap, width: usize, height: usize) -> DepthMap {
+    let mut out = Vec::with_capacity(width * height);
+    for v in 0..height {
+        let sv = (((v as f64 + 0.5) * depth.height as f64 / height as f64) as usize)
+            .min(depth.height - 1);
+        for u in 0..width {
+            let su = (((u as f64 + 0.5) * depth.width as f64 / width as f64) as usize)
+                .min(depth.width - 1);
+            out.push(depth.depth_m[sv * depth.width + su]);
+        }
+    }
+    DepthMap {
+        width,
+        height,
+        depth_m: out,
+    }
+}
+
+fn i64_tensor(v: &[u32], device: Device) -> Tensor {
+    Tensor::from_slice(&v.iter().map(|&i| i64::from(i)).collect::<Vec<_>>()).to_device(device)
+}
+
+/// The pair's network input and training targets (see the module docs). Errors name the pair.
+pub fn build_sample(
+    bench: &MatrBenchmark,
+    pair: &MatrPair,
+    config: &MatrConfig,
+    opts: &SampleOptions,
+    seed: u64,
+    device: Device,
+) -> Result<(MatrInput, TrainingTargets)> {
+    build(bench, pair, config, opts, seed, device).with_context(|| {
+        format!(
+            "sample {} / {} ({})",
+            pair.image_file,
+            pair.cloud_file,
+            bench.root.display()
+        )
+    })
+}
+
+fn build(
+    bench: &MatrBenchmark,
+    pair: &MatrPair,
+    config: &MatrConfig,
+    opts: &SampleOptions,
+    seed: u64,
+    device: Device,
+) -> Result<(MatrInput, TrainingTargets)> {
+    let limits = neighbour_limits(config)?;
+    let sample = bench.load(pair)?;
+    let p = &config.model.patches;
+    let (w, h) = (p.image_width as usize, p.image_height as usize);
+    let depth = if (sample.depth.width, sample.depth.height) == (w, h) {
+        sample.depth
+    } else {
+        resize_depth_nearest(&sample.depth, w, h)
+    };
+    let (image, intrinsics) = network_image(sample.image, &sample.intrinsics, config)?;
+
+    // The cloud: seeded subset, then the training augmentation.
+    let mut cloud = sample.cloud;
+    if let Some(max) = opts.max_points {
+        if cloud.len() > max {
+            let mut rng = ChaCha8Rng::seed_from_u64(sub_seed(seed, SALT_SUBSAMPLE));
+            let mut keep = rand::seq::index::sample(&mut rng, cloud.len(), max).into_vec();
+            keep.sort_unstable();
+            cloud = keep.into_iter().map(|i| cloud[i]).collect();
+        }
+    }
+    let mut cloud_to_camera = pair.cloud_to_image;
+    if opts.augment {
+        let augmented = augment_cloud(
+            &cloud,
+            &cloud_to_camera,
+            &AugmentConfig::default(),
+            sub_seed(seed, SALT_AUGMENT),
+        )?;
+        cloud = augmented.points;
+        cloud_to_camera = augmented.cloud_to_camera;
+    }
+
+    let pyramid = GraphPyramid::build(&cloud, &PyramidConfig::matr(limits))?;
+    let gt_config = GtConfig {
+        patch_grid: PatchGrid {
+            rows: p.coarse_height as usize,
+            cols: p.coarse_width as usize,
+            num_levels: p.num_levels,
+            stride: p.stride as usize,
+        },
+        max_points_per_patch: p.pcd_num_points_in_patch as usize,
+        ..GtConfig::default()
+    };
+    let truth = gt::compute(
+        &depth,
+        &intrinsics,
+        &pyramid.points[0],
+        &pyramid.points[3],
+        &cloud_to_camera,
+        &gt_config,
+    )?;
+
+    let pixels_hw: Vec<i64> = truth
+        .pairs
+        .pixels_hw()
+        .iter()
+        .flat_map(|&[r, c]| [i64::from(r), i64::from(c)])
+        .collect();
+    let pixels_hw = Tensor::from_slice(&pixels_hw)
+        .view([-1, 2])
+        .to_device(device);
+    let rows = sample_pair_rows(
+        truth.pairs.len(),
+        config.loss.fine.max_correspondences,
+        sub_seed(seed, SALT_FINE_PAIRS),
+        device,
+    );
+    let m = cloud_to_camera.matrix();
+    let transform: Vec<f32> = (0..16).map(|i| m[(i / 4, i % 4)] as f32).collect();
+    let k = &intrinsics;
+    let k_flat = [
+        k.fx as f32,
+        0.0,
+        k.cx as f32,
+        0.0,
+        k.fy as f32,
+        k.cy as f32,
+        0.0,
+        0.0,
+        1.0,
+    ];
+    let lge = &config.model.glass.lge;
+    let normal_labels = if lge.enabled {
+        Some(normal_labels(
+            bench,
+            pair,
+            &depth,
+            &intrinsics,
+            config,
+            opts,
+            seed,
+            device,
+        )?)
+    } else {
+        None
+    };
+    let targets = TrainingTargets {
+        coarse: CoarseGroundTruth {
+            img_nodes: i64_tensor(&truth.patch_pairs.image_nodes, device),
+            pcd_nodes: i64_tensor(&truth.patch_pairs.point_nodes, device),
+            img_overlaps: Tensor::from_slice(&truth.patch_pairs.image_overlaps).to_device(device),
+            pcd_overlaps: Tensor::from_slice(&truth.patch_pairs.point_overlaps).to_device(device),
+        },
+        fine_pairs: FinePairs::select(
+            &pixels_hw,
+            &i64_tensor(&truth.pairs.point_indices, device),
+            &rows,
+        ),
+        depth_mm: (Tensor::from_slice(&depth.depth_m).view([h as i64, w as i64]) * 1000.0)
+            .to_device(device),
+        intrinsics: Tensor::from_slice(&k_flat).view([3, 3]).to_device(device),
+        cloud_to_camera: Tensor::from_slice(&transform)
+            .view([4, 4])
+            .to_device(device),
+        normal_labels,
+    };
+
+    let image = image_tensor(
+        image.as_raw(),
+        w,
+        h,
+        config.model.image_backbone.input,
+        device,
+    )?;
+    let mut point_pyramid = PointPyramid::from_graph(&pyramid, device)?;
+    if lge.enabled {
+        let normals = coarse_node_normals(&pyramid, lge)?;
+        point_pyramid = point_pyramid.with_coarse_normals(&normals)?;
+    }
+    Ok((
+        MatrInput {
+            image,
+            pyramid: point_pyramid,
+        },
+        targets,
+    ))
+}
+
+/// GLASS's pseudo-normal labels on the coarse grid, from the sensor depth (already at the
+/// network's size) or the external label depth, after the optional perturbations.
+#[allow(clippy::too_many_arguments)]
+fn normal_labels(
+    bench: &MatrBenchmark,
+    pair: &MatrPair,
+    depth: &DepthMap,
+    intrinsics: &Intrinsics,
+    config: &MatrConfig,
+    opts: &SampleOptions,
+    seed: u64,
+    device: Device,
+) -> Result<NormalLabels> {
+    let mut label_depth = match &opts.label_depth {
+        None => depth.clone(),
+        Some(dir) => {
+            let external = read_pseudo_depth(dir, &pair.image_file).with_context(|| {
+                format!(
+                    "label depth of {} in {} (the folder must mirror {})",
+                    pair.image_file,
+                    dir.display(),
+                    bench.root.join("data").display()
+                )
+            })?;
+            if external.width == 0 || external.height == 0 {
+                bail!("empty label depth for {}", pair.image_file);
+            }
+            resize_depth_nearest(&external, depth.width, depth.height)
+        }
+    };
+    if opts.depth_noise_sigma_m > 0.0 || opts.depth_mask_ratio > 0.0 {
+        perturb_depth(
+            &mut label_depth,
+            opts.depth_noise_sigma_m,
+            opts.depth_mask_ratio,
+            sub_seed(seed, SALT_DEPTH),
+        )?;
+    }
+    let p = &config.model.patches;
+    let (gh, gw) = (p.coarse_height as usize, p.coarse_width as usize);
+    let labels = image_normal_labels(&label_depth, intrinsics, opts.label_method, gh, gw)?;
+    if labels.normals.len() != gh * gw {
+        return Err(anyhow!(
+            "normal labels of {} cells for a {gh}x{gw} grid",
+            labels.normals.len()
+        ));
+    }
+    let flat: Vec<f32> = labels.normals.iter().flatten().copied().collect();
+    let valid: Vec<u8> = labels.valid.iter().map(|&b| u8::from(b)).collect();
+    Ok(NormalLabels {
+        normals: Tensor::from_slice(&flat).view([-1, 3]).to_device(device),
+        valid: Tensor::from_slice(&valid)
+            .to_kind(Kind::Bool)
+            .to_device(device),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn train_sub_seeds_differ_and_repeat() {
+        assert_eq!(sub_seed(7, 1), sub_seed(7, 1));
+        assert_ne!(sub_seed(7, 1), sub_seed(7, 2));
+        assert_ne!(sub_seed(7, 1), sub_seed(8, 1));
+    }
+
+    #[test]
+    fn train_depth_resize_and_intrinsics_scale_consistently() {
+        let depth = DepthMap::from_metres(4, 2, (1..=8).map(|x| x as f32).collect()).unwrap();
+        let half = resize_depth_nearest(&depth, 2, 1);
+        assert_eq!(half.depth_m, vec![6.0, 8.0]);
+        let k = Intrinsics::new(100.0, 100.0, 319.5, 239.5).unwrap();
+        let s = crate::registration::scale_intrinsics(&k, (640, 480), (128, 96)).unwrap();
+        assert!((s.fx - 20.0).abs() < 1e-12 && (s.cx - 63.5).abs() < 1e-12);
+        assert!((s.cy - 47.5).abs() < 1e-12);
+    }
+}

@@ -1,0 +1,125 @@
+//! `glass eval` through the binary on a tiny synthetic benchmark (1 room, 3 walks of 40 frames,
+//! prepared with `glass prepare 7scenes`) with random tiny-glass weights: the per-scene table,
+//! the JSON and CSV reports, the correspondence dumps, and bad input.
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+use glass_model::{checkpoint, Matr, MatrConfig};
+use tch::Device;
+
+fn glass(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_glass"))
+        .args(args)
+        .output()
+        .expect("the glass binary runs")
+}
+
+fn ok(out: &Output) -> String {
+    let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
+    assert!(
+        out.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    stdout
+}
+
+fn tiny_benchmark(dir: &Path) -> String {
+    let raw = dir.join("raw");
+    let out = dir.join("prepared");
+    let (raw_s, out_s) = (raw.to_str().unwrap(), out.to_str().unwrap());
+    ok(&glass(&[
+        "synth",
+        "--out",
+        raw_s,
+        "--scenes",
+        "1",
+        "--frames",
+        "150",
+        "--sequences",
+        "3",
+        "--seed",
+        "21",
+        "--clean",
+    ]));
+    ok(&glass(&[
+        "prepare",
+        "7scenes",
+        "--raw",
+        raw_s,
+        "--out",
+        out_s,
+        "--pixel-stride",
+        "4",
+    ]));
+    out_s.to_string()
+}
+
+#[test]
+fn eval_prints_the_tables_and_writes_the_reports() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = tiny_benchmark(dir.path());
+    let config = MatrConfig::preset("tiny-glass").unwrap();
+    let model = Matr::new(&config, Device::Cpu, 3).unwrap();
+    let weights = dir.path().join("tiny.safetensors");
+    checkpoint::save(&model, &weights).unwrap();
+    let json = dir.path().join("report.json");
+    let csv = dir.path().join("report.csv");
+    let dump = dir.path().join("matches");
+    let stdout = ok(&glass(&[
+        "eval",
+        "--weights",
+        weights.to_str().unwrap(),
+        "--data",
+        &data,
+        "--split",
+        "test",
+        "--max-pairs",
+        "2",
+        "--json",
+        json.to_str().unwrap(),
+        "--csv",
+        csv.to_str().unwrap(),
+        "--dump-correspondences",
+        dump.to_str().unwrap(),
+    ]));
+    eprintln!("{stdout}");
+    assert!(stdout.contains("synth-000"), "{stdout}");
+    assert!(stdout.contains("IR") && stdout.contains("RR"), "{stdout}");
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert!(report.is_object());
+    assert!(std::fs::read_to_string(&csv).unwrap().lines().count() >= 2);
+    let dumps = std::fs::read_dir(&dump).unwrap().count();
+    assert_eq!(dumps, 4, "one correspondence file and one picture per pair");
+    assert!(dump.join("pair_00001.png").is_file());
+    let first = std::fs::read_to_string(dump.join("pair_00000.csv")).unwrap();
+    assert!(first.starts_with("u,v,x_m,y_m,z_m,score,pnp_inlier"));
+
+    // Bad input: exit code 2 and one line naming the problem.
+    let missing = glass(&[
+        "eval",
+        "--weights",
+        "/nonexistent.safetensors",
+        "--data",
+        &data,
+    ]);
+    assert_eq!(missing.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&missing.stderr).contains("/nonexistent.safetensors"));
+    let no_split = glass(&[
+        "eval",
+        "--weights",
+        weights.to_str().unwrap(),
+        "--data",
+        &data,
+        "--split",
+        "nope",
+    ]);
+    assert_eq!(
+        no_split.status.code(),
+        Some(2),
+        "{}",
+        String::from_utf8_lossy(&no_split.stderr)
+    );
+}

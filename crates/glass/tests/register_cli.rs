@@ -1,0 +1,120 @@
+//! `glass register` through the binary on a synthetic frame and fragment (random tiny-glass
+//! weights, so the pose itself means nothing here): the report or the "no pose" failure, the
+//! pictures, and inputs that do not fit together.
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+use glass_model::{checkpoint, Matr, MatrConfig};
+use tch::Device;
+
+fn glass(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_glass"))
+        .args(args)
+        .output()
+        .expect("the glass binary runs")
+}
+
+fn stderr(out: &Output) -> String {
+    String::from_utf8_lossy(&out.stderr).into_owned()
+}
+
+fn write(path: &Path, text: &str) -> String {
+    std::fs::write(path, text).unwrap();
+    path.to_str().unwrap().to_string()
+}
+
+#[test]
+fn register_reports_a_pose_or_a_clear_failure_and_rejects_misfits() {
+    let dir = tempfile::tempdir().unwrap();
+    let raw = dir.path().join("raw");
+    let prepared = dir.path().join("prepared");
+    let run = |args: &[&str]| {
+        let out = glass(args);
+        assert!(out.status.success(), "{}", stderr(&out));
+    };
+    run(&[
+        "synth",
+        "--out",
+        raw.to_str().unwrap(),
+        "--scenes",
+        "1",
+        "--frames",
+        "60",
+        "--sequences",
+        "1",
+        "--seed",
+        "31",
+        "--clean",
+    ]);
+    run(&[
+        "prepare",
+        "7scenes",
+        "--raw",
+        raw.to_str().unwrap(),
+        "--out",
+        prepared.to_str().unwrap(),
+        "--pixel-stride",
+        "4",
+    ]);
+    let seq = prepared.join("data/synth-000/seq-01");
+    let image = seq.join("color_001.png");
+    let cloud = seq.join("cloud_000.npy");
+    let (image, cloud) = (image.to_str().unwrap(), cloud.to_str().unwrap());
+    let k = write(&dir.path().join("k.txt"), "585 585 320 240\n");
+    let weights = dir.path().join("tiny.safetensors");
+    let model = Matr::new(&MatrConfig::preset("tiny-glass").unwrap(), Device::Cpu, 5).unwrap();
+    checkpoint::save(&model, &weights).unwrap();
+    let weights = weights.to_str().unwrap();
+    let out_dir = dir.path().join("pictures");
+    let base = |k: &str, cloud: &str| {
+        vec![
+            "register".to_string(),
+            "--image".into(),
+            image.into(),
+            "--cloud".into(),
+            cloud.into(),
+            "--intrinsics".into(),
+            k.into(),
+            "--weights".into(),
+            weights.into(),
+            "--out".into(),
+            out_dir.to_str().unwrap().into(),
+            "--json".into(),
+        ]
+    };
+    let args = base(&k, cloud);
+    let out = glass(&args.iter().map(String::as_str).collect::<Vec<_>>());
+    match out.status.code() {
+        Some(0) => {
+            let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+            assert_eq!(v["cloud_to_camera"].as_array().unwrap().len(), 4);
+            assert!(v["inliers"].as_u64().unwrap() >= 4);
+            assert!(
+                out_dir.join("matches.png").is_file() && out_dir.join("projection.png").is_file()
+            );
+        }
+        Some(1) => assert!(stderr(&out).contains("no pose"), "{}", stderr(&out)),
+        other => panic!("exit {other:?}: {}", stderr(&out)),
+    }
+
+    // Inputs that do not fit together: exit 2, one line naming the file.
+    let wrong_k = write(&dir.path().join("k_wrong.txt"), "585 585 1320 240\n");
+    let args = base(&wrong_k, cloud);
+    let out = glass(&args.iter().map(String::as_str).collect::<Vec<_>>());
+    assert_eq!(out.status.code(), Some(2));
+    assert!(stderr(&out).contains("k_wrong.txt") && stderr(&out).contains("principal point"));
+    let tiny_cloud = write(&dir.path().join("tiny.xyz"), "0 0 1\n0.1 0 1\n0 0.1 1\n");
+    let args = base(&k, &tiny_cloud);
+    let out = glass(&args.iter().map(String::as_str).collect::<Vec<_>>());
+    assert_eq!(out.status.code(), Some(2));
+    assert!(stderr(&out).contains("tiny.xyz") && stderr(&out).contains("at least"));
+    let zero_f = write(&dir.path().join("k_zero.txt"), "0 585 320 240\n");
+    let args = base(&zero_f, cloud);
+    let out = glass(&args.iter().map(String::as_str).collect::<Vec<_>>());
+    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+    let args = base(&k, "/nonexistent.ply");
+    let out = glass(&args.iter().map(String::as_str).collect::<Vec<_>>());
+    assert_eq!(out.status.code(), Some(2));
+    assert!(stderr(&out).contains("/nonexistent.ply"));
+}

@@ -1,0 +1,350 @@
+//! `glass train` through the binary on a tiny synthetic benchmark (`glass synth` + `glass
+//! prepare 7scenes --pixel-stride 4`; its val split is the test split's copy, so the validation
+//! pass runs too), `tiny-glass`, 2 pairs per epoch:
+//! - 2 epochs straight, and 1 epoch then `--resume` to 2 in a second process, give the same
+//!   log rows (train and val losses, bit for bit: the CSV holds round-trip floats) and the same
+//!   final weights and optimiser moments (tensor for tensor, exactly);
+//! - the label options (--depth-noise/--depth-mask, --label-depth, --labels paper) change the
+//!   normal loss and nothing else;
+//! - a non-finite loss stops with exit code 1 and keeps the last epoch's files;
+//! - bad input exits with code 2 and one line.
+//!
+//! The runs use `--threads 1`: with 2 libtorch threads on a 2-core machine that is also
+//! compiling, a step took 10x longer (OpenMP threads competing with the compiler).
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+use glass_model::checkpoint::read_tensor_file;
+
+fn glass(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_glass"))
+        .args(args)
+        .output()
+        .expect("the glass binary runs")
+}
+
+fn ok(out: &Output) -> String {
+    let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
+    assert!(
+        out.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    stdout
+}
+
+/// The log rows without the wall-clock seconds.
+fn log_rows(run: &Path) -> Vec<String> {
+    let text = std::fs::read_to_string(run.join("log.csv")).unwrap();
+    let mut lines = text.lines();
+    assert_eq!(
+        lines.next(),
+        Some("epoch,step,lr,loss,coarse,fine,normal,consistency,val_loss,seconds")
+    );
+    lines
+        .map(|l| l.rsplit_once(',').unwrap().0.to_string())
+        .collect()
+}
+
+fn assert_same_tensors(a: &Path, b: &Path) {
+    let (ta, tb) = (
+        read_tensor_file(a).unwrap().tensors,
+        read_tensor_file(b).unwrap().tensors,
+    );
+    assert_eq!(
+        ta.keys().collect::<Vec<_>>(),
+        tb.keys().collect::<Vec<_>>(),
+        "{} vs {}",
+        a.display(),
+        b.display()
+    );
+    for (name, t) in &ta {
+        assert!(
+            t.equal(&tb[name]),
+            "{name} differs: {} vs {}",
+            a.display(),
+            b.display()
+        );
+    }
+}
+
+#[test]
+fn train_resume_gives_the_losses_and_weights_of_a_straight_run() {
+    let dir = tempfile::tempdir().unwrap();
+    let raw = dir.path().join("raw");
+    let data = dir.path().join("prepared");
+    let (raw_s, data_s) = (raw.to_str().unwrap(), data.to_str().unwrap());
+    ok(&glass(&[
+        "synth",
+        "--out",
+        raw_s,
+        "--scenes",
+        "1",
+        "--frames",
+        "100",
+        "--sequences",
+        "2",
+        "--seed",
+        "11",
+        "--clean",
+    ]));
+    ok(&glass(&[
+        "prepare",
+        "7scenes",
+        "--raw",
+        raw_s,
+        "--out",
+        data_s,
+        "--pixel-stride",
+        "4",
+    ]));
+    let metadata = data.join("metadata");
+    std::fs::copy(metadata.join("test.pkl"), metadata.join("val.pkl")).unwrap();
+
+    let train = |run: &Path, epochs: &str, extra: &[&str]| {
+        let mut args = vec![
+            "train",
+            "--data",
+            data_s,
+            "--out",
+            run.to_str().unwrap(),
+            "--epochs",
+            epochs,
+            "--max-pairs",
+            "2",
+            "--seed",
+            "3",
+            "--threads",
+            "1",
+        ];
+        args.extend_from_slice(extra);
+        let stdout = ok(&glass(&args));
+        eprintln!("{stdout}");
+        stdout
+    };
+    let straight = dir.path().join("straight");
+    train(&straight, "2", &["--config", "tiny-glass"]);
+    let resumed = dir.path().join("resumed");
+    train(&resumed, "1", &["--config", "tiny-glass"]);
+    assert_eq!(log_rows(&resumed).len(), 1);
+    let second = train(&resumed, "2", &["--resume"]);
+    assert!(second.contains("epochs 2..2"), "{second}");
+
+    let (a, b) = (log_rows(&straight), log_rows(&resumed));
+    assert_eq!(a.len(), 2);
+    assert_eq!(a, b, "the log rows (train and val losses) of both runs");
+    for row in &a {
+        let fields: Vec<f64> = row
+            .split(',')
+            .skip(3)
+            .filter(|f| !f.is_empty())
+            .map(|f| f.parse().unwrap())
+            .collect();
+        assert_eq!(fields.len(), 6, "5 train terms and the val loss: {row}");
+        assert!(fields.iter().all(|x| x.is_finite()), "{row}");
+        assert!(fields[0] > 0.0 && fields[5] > 0.0, "{row}");
+    }
+    assert_same_tensors(
+        &straight.join("last.safetensors"),
+        &resumed.join("last.safetensors"),
+    );
+    assert_same_tensors(
+        &straight.join("train_state.safetensors"),
+        &resumed.join("train_state.safetensors"),
+    );
+    for name in ["config.toml", "loss.png"] {
+        assert!(resumed.join(name).is_file(), "{name}");
+    }
+    // A diverging third epoch (lr 1e30) stops with exit code 1 naming the epoch and the pair,
+    // and leaves the files of epoch 2 as they were.
+    let diverged = dir.path().join("diverged");
+    std::fs::create_dir_all(&diverged).unwrap();
+    for entry in std::fs::read_dir(&straight).unwrap() {
+        let entry = entry.unwrap();
+        std::fs::copy(entry.path(), diverged.join(entry.file_name())).unwrap();
+    }
+    let out = glass(&[
+        "train",
+        "--data",
+        data_s,
+        "--out",
+        diverged.to_str().unwrap(),
+        "--epochs",
+        "3",
+        "--max-pairs",
+        "2",
+        "--resume",
+        "--lr",
+        "1e30",
+        "--threads",
+        "1",
+    ]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{stderr}");
+    assert!(
+        stderr.contains("not finite in epoch 3 at pair ") && stderr.contains(".png"),
+        "{stderr}"
+    );
+    assert_eq!(log_rows(&diverged), a);
+    let bytes = |p: &Path| std::fs::read(p).unwrap();
+    for name in ["last.safetensors", "train_state.safetensors"] {
+        assert!(
+            bytes(&diverged.join(name)) == bytes(&straight.join(name)),
+            "{name} kept"
+        );
+    }
+
+    // The label options change the normal term only: with one pair, every term is computed
+    // before the first update. External label depth: a fronto-parallel plane for every image (train and val).
+    let labels = dir.path().join("labels");
+    let bench = glass_data::matr::MatrBenchmark::open(&data).unwrap();
+    let mut pairs = bench.read_split("train").unwrap();
+    pairs.extend(bench.read_split("val").unwrap());
+    for pair in &pairs {
+        let path = glass_data::gt::normal_labels::pseudo_depth_path(&labels, &pair.image_file);
+        glass_data::gt::normal_labels::write_pseudo_depth_npy(&path, 64, 48, &[2.0; 64 * 48])
+            .unwrap();
+    }
+    glass_data::gt::PseudoDepthManifest {
+        model_kind: glass_data::gt::PseudoDepthKind::Metric,
+        weights: "plane".into(),
+        image_count: pairs.len(),
+    }
+    .write(&labels)
+    .unwrap();
+    let first_row = |name: &str, extra: &[&str]| -> Vec<f64> {
+        let run = dir.path().join(name);
+        let mut args = vec![
+            "train",
+            "--config",
+            "tiny-glass",
+            "--data",
+            data_s,
+            "--out",
+            run.to_str().unwrap(),
+            "--epochs",
+            "1",
+            "--max-pairs",
+            "1",
+            "--threads",
+            "1",
+        ];
+        args.extend_from_slice(extra);
+        ok(&glass(&args));
+        log_rows(&run)[0]
+            .split(',')
+            .skip(3)
+            .take(5)
+            .map(|f| f.parse().unwrap())
+            .collect()
+    };
+    let sensor = first_row("sensor", &[]);
+    let perturbed = first_row(
+        "perturbed",
+        &["--depth-noise", "0.05", "--depth-mask", "0.5"],
+    );
+    let plane = first_row("plane", &["--label-depth", labels.to_str().unwrap()]);
+    let paper = first_row("paper", &["--labels", "paper"]);
+    eprintln!("loss, coarse, fine, normal, consistency: sensor {sensor:?}, perturbed {perturbed:?}, plane {plane:?}, paper {paper:?}");
+    for (name, row) in [
+        ("perturbed", &perturbed),
+        ("plane", &plane),
+        ("paper", &paper),
+    ] {
+        assert_eq!(
+            row[1..3],
+            sensor[1..3],
+            "{name}: coarse and fine as with the sensor depth"
+        );
+        assert_ne!(row[3], sensor[3], "{name}: another normal loss");
+    }
+
+    // The checkpoint is a glass checkpoint of tiny-glass.
+    let model = glass_model::checkpoint::load(&straight.join("last.safetensors"), tch::Device::Cpu)
+        .unwrap();
+    assert!(model.config().model.glass.lge.enabled);
+}
+
+/// Exit code 2 and a single `error: ...` line naming the problem.
+fn assert_bad_input(args: &[&str], needle: &str) {
+    let out = glass(args);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{args:?}: {stderr}");
+    let lines: Vec<&str> = stderr.lines().filter(|l| !l.trim().is_empty()).collect();
+    assert_eq!(lines.len(), 1, "{args:?}: {stderr}");
+    assert!(
+        lines[0].starts_with("error: ") && lines[0].contains(needle),
+        "{args:?}: {stderr}"
+    );
+}
+
+#[test]
+fn train_bad_input_exits_2_with_one_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = dir.path().join("run");
+    let run_s = run.to_str().unwrap();
+    let data_s = dir.path().to_str().unwrap();
+    assert_bad_input(
+        &["train", "--config", "tiny-glass", "--out", run_s],
+        "--data",
+    );
+    assert_bad_input(
+        &[
+            "train",
+            "--config",
+            "no-such-preset",
+            "--data",
+            data_s,
+            "--out",
+            run_s,
+        ],
+        "no-such-preset",
+    );
+    std::fs::create_dir_all(&run).unwrap();
+    std::fs::write(run.join("notes.txt"), "in use").unwrap();
+    assert_bad_input(
+        &[
+            "train",
+            "--config",
+            "tiny-glass",
+            "--data",
+            data_s,
+            "--out",
+            run_s,
+        ],
+        "--resume",
+    );
+    assert_bad_input(
+        &["train", "--data", data_s, "--out", run_s, "--resume"],
+        "no finished epoch",
+    );
+    // A config without neighbour limits.
+    assert_bad_input(
+        &[
+            "train",
+            "--config",
+            "paper-7scenes",
+            "--data",
+            data_s,
+            "--out",
+            run_s,
+            "--force",
+        ],
+        "neighbour_limits",
+    );
+    // Not a benchmark folder.
+    assert_bad_input(
+        &[
+            "train",
+            "--config",
+            "tiny-glass",
+            "--data",
+            data_s,
+            "--out",
+            run_s,
+            "--force",
+        ],
+        "benchmark",
+    );
+}
