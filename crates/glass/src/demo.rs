@@ -1,6 +1,8 @@
 //! `glass demo`: the main job on its embedded default.
 //!
-//! Until the network lands, the demo is the geometry core on real data: it fuses frames 0-24 of the
+//! With the bundled weights (`crates/glass/assets/demo-tiny-glass.safetensors`) or `--weights`,
+//! the demo registers a newly rendered synthetic room with the network ([`crate::demo_register`]).
+//! Without them, or with `--geometry`, it is the geometry core on real data: it fuses frames 0-24 of the
 //! 7-Scenes Red Kitchen frames into one cloud (world frame), voxelises it at 2.5 cm, estimates PCA
 //! normals oriented towards the fragment's middle camera, projects the cloud into frame 50 with a
 //! z-buffer, and writes a picture: frame 50 with the projected cloud coloured by its normals (left)
@@ -46,6 +48,15 @@ pub struct DemoArgs {
     /// Print one JSON line with the figures instead of the text report.
     #[arg(long)]
     pub json: bool,
+    /// The geometry demo on the real frames even when weights are available.
+    #[arg(long)]
+    pub geometry: bool,
+    /// Weights for the learned demo (default: the bundled ones, when this build has them).
+    #[arg(long)]
+    pub weights: Option<PathBuf>,
+    /// Seed of the learned demo's synthetic room.
+    #[arg(long, default_value_t = crate::demo_register::DEMO_SCENE_SEED)]
+    pub seed: u64,
 }
 
 /// What the demo measured.
@@ -76,6 +87,58 @@ struct StageSeconds {
 }
 
 pub fn run(args: &DemoArgs) -> Result<()> {
+    if !args.geometry {
+        let bundled = crate::demo_register::bundled_weights();
+        let weights = args
+            .weights
+            .clone()
+            .or_else(|| bundled.is_file().then_some(bundled));
+        if let Some(weights) = weights {
+            return run_learned(args, &weights);
+        }
+        progress(args, "no bundled weights in this build: the geometry demo");
+    }
+    run_geometry(args)
+}
+
+fn run_learned(args: &DemoArgs, weights: &Path) -> Result<()> {
+    let r = crate::demo_register::run(weights, &args.out, args.seed, args.json)?;
+    if args.json {
+        println!("{}", serde_json::to_string(&r)?);
+        return Ok(());
+    }
+    println!(
+        "registered {} to {} (synthetic room, seed {}, overlap {:.2}) with {}",
+        r.image,
+        r.cloud,
+        r.scene_seed,
+        r.overlap,
+        r.weights.display()
+    );
+    println!(
+        "  rotation error {:.2} deg, translation error {:.3} m, RMSE {:.3} m ({})",
+        r.rre_deg,
+        r.rte_m,
+        r.rmse_m,
+        if r.registered {
+            "registered: RMSE < 0.1 m"
+        } else {
+            "not registered: RMSE >= 0.1 m"
+        }
+    );
+    println!(
+        "  {} inliers of {} correspondences, RANSAC confidence {:.4}; {:.1} s ({:.2} s in the network)",
+        r.inliers, r.correspondences, r.confidence, r.seconds, r.network_s
+    );
+    println!(
+        "  wrote {} and {}",
+        r.matches_png.display(),
+        r.projection_png.display()
+    );
+    Ok(())
+}
+
+fn run_geometry(args: &DemoArgs) -> Result<()> {
     let start = Instant::now();
     let mut stage = StageSeconds::default();
     let frames_dir = match &args.frames {

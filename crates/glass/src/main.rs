@@ -6,6 +6,7 @@
 mod bench;
 mod convert_cmd;
 mod demo;
+mod demo_register;
 mod eval_cmd;
 mod info_cmd;
 mod pictures;

@@ -1,5 +1,7 @@
-//! `glass demo` through the binary: it runs on the real frames, writes its picture and prints
-//! one JSON line with --json; bad arguments exit with code 2 and a line naming the problem.
+//! `glass demo` through the binary: the geometry demo runs on the real frames, writes its
+//! picture and prints one JSON line with --json; the learned demo renders, prepares and
+//! registers a synthetic room with given weights; bad arguments exit with code 2 and a line
+//! naming the problem.
 
 use std::process::Command;
 
@@ -13,7 +15,7 @@ fn glass() -> Command {
 fn demo_json_reports_agreement_and_writes_the_picture() {
     let out = tempfile::tempdir().unwrap();
     let output = glass()
-        .args(["demo", "--json", "--out"])
+        .args(["demo", "--geometry", "--json", "--out"])
         .arg(out.path())
         .output()
         .unwrap();
@@ -34,8 +36,9 @@ fn demo_json_reports_agreement_and_writes_the_picture() {
 fn bad_demo_arguments_exit_2() {
     let out = tempfile::tempdir().unwrap();
     for args in [
-        vec!["demo", "--fragment", "5", "1"],
-        vec!["demo", "--query", "5000"],
+        vec!["demo", "--geometry", "--fragment", "5", "1"],
+        vec!["demo", "--geometry", "--query", "5000"],
+        vec!["demo", "--weights", "/nonexistent.safetensors"],
     ] {
         let output = glass()
             .args(&args)
@@ -46,5 +49,36 @@ fn bad_demo_arguments_exit_2() {
         assert_eq!(output.status.code(), Some(2), "{args:?}");
         let stderr = String::from_utf8_lossy(&output.stderr);
         assert!(stderr.contains("error:"), "{stderr}");
+    }
+}
+
+#[test]
+fn learned_demo_reports_errors_against_the_truth() {
+    let dir = tempfile::tempdir().unwrap();
+    let weights = dir.path().join("tiny-glass.safetensors");
+    let config = glass_model::MatrConfig::preset("tiny-glass").unwrap();
+    let model = glass_model::Matr::new(&config, tch::Device::Cpu, 11).unwrap();
+    glass_model::checkpoint::save(&model, &weights).unwrap();
+    let out = dir.path().join("pictures");
+    let output = glass()
+        .args(["demo", "--json", "--weights"])
+        .arg(&weights)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    // Random weights: a pose (with large errors) or a clear "no pose" failure.
+    match output.status.code() {
+        Some(0) => {
+            let line = String::from_utf8(output.stdout).unwrap();
+            let r: serde_json::Value = serde_json::from_str(line.trim()).unwrap();
+            for key in ["rre_deg", "rte_m", "inliers", "seconds"] {
+                assert!(r[key].is_number(), "{key} in {line}");
+            }
+            assert!(out.join("matches.png").is_file() && out.join("projection.png").is_file());
+        }
+        Some(1) => assert!(stderr.contains("no pose"), "{stderr}"),
+        other => panic!("exit {other:?}: {stderr}"),
     }
 }

@@ -1,0 +1,158 @@
+//! The learned `glass demo`: renders a new synthetic room (a seed the bundled weights never
+//! saw), prepares it into benchmark pairs as `glass prepare 7scenes` does, registers the pair
+//! with the most overlap with the network and PnP-RANSAC, prints the errors against the
+//! ground truth and writes the match and projection pictures.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{Context, Result};
+use glass_data::io::write_png_rgb;
+use glass_data::matr::MatrBenchmark;
+use glass_data::prepare::{prepare, DatasetKind, PrepareConfig};
+use glass_data::synth::{write_dataset, SensorOptions, SynthConfig};
+use glass_geometry::metrics::RegistrationErrors;
+use glass_geometry::pnp::PnpRansacOptions;
+use glass_model::checkpoint;
+use serde::Serialize;
+use tch::Device;
+
+use crate::pictures::{match_picture, projection_overlay, truth_colours};
+use crate::registration::{network_image, register};
+use crate::train::sample::{build_sample, SampleOptions};
+use crate::BadInput;
+
+/// The bundled weights: tiny-glass trained on `glass synth` rooms (see README, "Bundled
+/// weights"), looked up in the source tree the binary was built from.
+pub fn bundled_weights() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/demo-tiny-glass.safetensors")
+}
+
+/// Seed of the demo's room: far from the seeds of the training rooms (1000..1011).
+pub const DEMO_SCENE_SEED: u64 = 424_242;
+
+/// What the learned demo measured.
+#[derive(Debug, Serialize)]
+pub struct RegisterDemoReport {
+    pub weights: PathBuf,
+    pub scene_seed: u64,
+    pub image: String,
+    pub cloud: String,
+    pub overlap: f64,
+    pub correspondences: usize,
+    pub inliers: usize,
+    pub confidence: f64,
+    pub rre_deg: f64,
+    pub rte_m: f64,
+    pub rmse_m: f64,
+    pub registered: bool,
+    pub matches_png: PathBuf,
+    pub projection_png: PathBuf,
+    pub seconds: f64,
+    pub network_s: f64,
+}
+
+/// Runs the learned demo into `out` with `weights`.
+pub fn run(weights: &Path, out: &Path, seed: u64, quiet: bool) -> Result<RegisterDemoReport> {
+    let start = Instant::now();
+    if !weights.is_file() {
+        return Err(BadInput(format!("--weights {}: no such file", weights.display())).into());
+    }
+    tch::set_num_threads(1);
+    let model = checkpoint::load(weights, Device::Cpu).map_err(|e| BadInput(e.to_string()))?;
+    let work = tempfile::tempdir().context("a temporary folder for the demo scene")?;
+    let raw = work.path().join("raw");
+    let prepared = work.path().join("prepared");
+    let say = |m: &str| {
+        if !quiet {
+            eprintln!("{m}");
+        }
+    };
+    say(&format!("rendering a synthetic room (seed {seed})"));
+    let synth = SynthConfig {
+        scenes: 1,
+        frames_per_scene: 75,
+        sequences: 1,
+        seed,
+        sensor: SensorOptions::default(),
+        ..SynthConfig::default()
+    };
+    write_dataset(&raw, &synth, false, &|| {}).context("rendering the demo scene")?;
+    say("fusing fragments and pairing them with images (glass prepare 7scenes)");
+    let config = PrepareConfig {
+        pixel_stride: 2,
+        ..PrepareConfig::default()
+    };
+    prepare(DatasetKind::SevenScenes, &raw, &prepared, &config, &|_| {})
+        .context("preparing the demo scene")?;
+    let bench = MatrBenchmark::open(&prepared)?;
+    let pairs = bench.read_split("train")?;
+    let pair = pairs
+        .iter()
+        .max_by(|a, b| a.overlap.total_cmp(&b.overlap))
+        .ok_or_else(|| anyhow::anyhow!("the demo scene gave no image-cloud pair"))?;
+    say(&format!(
+        "registering {} to {} (overlap {:.2})",
+        pair.image_file, pair.cloud_file, pair.overlap
+    ));
+    let options = SampleOptions::default();
+    let (input, _) = build_sample(&bench, pair, model.config(), &options, seed, Device::Cpu)?;
+    let sample = bench.load(pair)?;
+    let (image, k) = network_image(sample.image.clone(), &sample.intrinsics, model.config())?;
+    let registration = register(&model, &input, &k, &PnpRansacOptions::default())?;
+    let pose = registration.pose.as_ref().map_err(|reason| {
+        anyhow::anyhow!(
+            "no pose: {reason} ({} correspondences)",
+            registration.correspondences.pixels.len()
+        )
+    })?;
+    let errors =
+        RegistrationErrors::compute(&sample.cloud, &pair.cloud_to_image, &pose.cloud_to_camera);
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    let c = &registration.correspondences;
+    let matches: Vec<_> = c
+        .pixels
+        .iter()
+        .copied()
+        .zip(c.points_m.iter().copied())
+        .collect();
+    let colours = truth_colours(&matches, &pair.cloud_to_image, &k);
+    let matches_png = out.join("matches.png");
+    let picture = match_picture(
+        &image,
+        &sample.cloud,
+        &pair.cloud_to_image,
+        &k,
+        &matches,
+        &colours,
+        300,
+    );
+    write_png_rgb(&matches_png, &picture)?;
+    let projection_png = out.join("projection.png");
+    let overlay = projection_overlay(
+        &sample.image,
+        &sample.cloud,
+        &pose.cloud_to_camera,
+        &sample.intrinsics,
+        0.025,
+    );
+    write_png_rgb(&projection_png, &overlay)?;
+    Ok(RegisterDemoReport {
+        weights: weights.to_path_buf(),
+        scene_seed: seed,
+        image: pair.image_file.clone(),
+        cloud: pair.cloud_file.clone(),
+        overlap: pair.overlap,
+        correspondences: c.pixels.len(),
+        inliers: pose.inlier_count,
+        confidence: pose.confidence,
+        rre_deg: errors.rre_deg,
+        rte_m: errors.rte_m,
+        rmse_m: errors.rmse_m,
+        registered: errors.is_registered(),
+        matches_png,
+        projection_png,
+        seconds: start.elapsed().as_secs_f64(),
+        network_s: registration.network_s,
+    })
+}
