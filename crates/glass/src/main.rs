@@ -7,6 +7,7 @@ mod bench;
 mod convert_cmd;
 mod demo;
 mod demo_register;
+mod embedding;
 mod eval_cmd;
 mod info_cmd;
 mod pictures;
@@ -18,6 +19,7 @@ mod synth_cmd;
 mod train;
 mod train_cmd;
 mod viz_cmd;
+mod viz_features;
 
 use std::process::ExitCode;
 

@@ -34,6 +34,9 @@ pub enum VizPicture {
     /// Ground-truth patch matches of a fused fragment and a query image (2D3D-MATR's bilateral
     /// patch overlap), one panel per pyramid level.
     Gt(GtArgs),
+    /// The paper's modality figure: a joint t-SNE of a pair's image and point features and
+    /// their MMD.
+    Features(crate::viz_features::FeatureArgs),
 }
 
 /// Arguments of `glass viz gt`.
@@ -63,6 +66,7 @@ pub struct GtArgs {
 pub fn run(args: &VizArgs) -> Result<()> {
     match &args.picture {
         VizPicture::Gt(gt_args) => run_gt(gt_args),
+        VizPicture::Features(feature_args) => crate::viz_features::run(feature_args),
     }
 }
 

@@ -97,6 +97,20 @@ fn eval_prints_the_tables_and_writes_the_reports() {
     let first = std::fs::read_to_string(dump.join("pair_00000.csv")).unwrap();
     assert!(first.starts_with("u,v,x_m,y_m,z_m,score,pnp_inlier"));
 
+    // The modality figure of the first test pair.
+    let picture = dir.path().join("features.png");
+    let viz = ok(&glass(&[
+        "viz",
+        "features",
+        "--weights",
+        weights.to_str().unwrap(),
+        "--data",
+        &data,
+        "--out",
+        picture.to_str().unwrap(),
+    ]));
+    assert!(viz.contains("MMD^2") && picture.is_file(), "{viz}");
+
     // Bad input: exit code 2 and one line naming the problem.
     let missing = glass(&[
         "eval",
