@@ -17,7 +17,7 @@ use glass_model::checkpoint;
 use serde::Serialize;
 use tch::Device;
 
-use crate::pictures::{match_picture, projection_overlay, truth_colours};
+use crate::pictures::{projection_overlay, truth_match_picture};
 use crate::registration::{network_image, register};
 use crate::train::sample::{build_sample, SampleOptions};
 use crate::BadInput;
@@ -110,23 +110,8 @@ pub fn run(weights: &Path, out: &Path, seed: u64, quiet: bool) -> Result<Registe
         RegistrationErrors::compute(&sample.cloud, &pair.cloud_to_image, &pose.cloud_to_camera);
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     let c = &registration.correspondences;
-    let matches: Vec<_> = c
-        .pixels
-        .iter()
-        .copied()
-        .zip(c.points_m.iter().copied())
-        .collect();
-    let colours = truth_colours(&matches, &pair.cloud_to_image, &k);
     let matches_png = out.join("matches.png");
-    let picture = match_picture(
-        &image,
-        &sample.cloud,
-        &pair.cloud_to_image,
-        &k,
-        &matches,
-        &colours,
-        300,
-    );
+    let picture = truth_match_picture(&image, &k, c, &sample.cloud, &pair.cloud_to_image);
     write_png_rgb(&matches_png, &picture)?;
     let projection_png = out.join("projection.png");
     let overlay = projection_overlay(

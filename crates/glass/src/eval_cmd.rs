@@ -15,11 +15,12 @@ use glass_model::model::{MatrInput, TrainingTargets};
 use glass_model::{checkpoint, Matr};
 use indicatif::{ProgressBar, ProgressStyle};
 use nalgebra::Matrix4;
-use tch::{Device, Kind, Tensor};
+use tch::{Kind, Tensor};
 
-use crate::pictures::{match_picture, truth_colours};
+use crate::pictures::truth_match_picture;
 use crate::registration::{
-    network_image, pair_metrics, patch_overlaps, register, to_cpu_vec, PairTruth, Registration,
+    network_image, pair_metrics, patch_overlaps, pnp_options, register, to_cpu_vec, PairTruth,
+    Registration,
 };
 use crate::train::sample::{build_sample, SampleOptions};
 use crate::BadInput;
@@ -56,9 +57,9 @@ pub struct EvalArgs {
     /// Seed of the RANSAC sampler and of the point subsampling.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    /// Run on the first CUDA device.
-    #[arg(long)]
-    pub cuda: bool,
+    /// Where the network runs: cpu, cuda or cuda:N.
+    #[arg(long, default_value = "cpu")]
+    pub device: String,
     /// Intra-op CPU threads of libtorch.
     #[arg(long, default_value_t = 2)]
     pub threads: i32,
@@ -187,22 +188,12 @@ pub fn evaluate(
             )?;
             let sample = bench.load(pair)?;
             let (image, k) = network_image(sample.image, &sample.intrinsics, model.config())?;
-            let c = &registration.correspondences;
-            let matches: Vec<_> = c
-                .pixels
-                .iter()
-                .copied()
-                .zip(c.points_m.iter().copied())
-                .collect();
-            let colours = truth_colours(&matches, &truth.cloud_to_camera, &k);
-            let picture = match_picture(
+            let picture = truth_match_picture(
                 &image,
+                &k,
+                &registration.correspondences,
                 &truth.points,
                 &truth.cloud_to_camera,
-                &k,
-                &matches,
-                &colours,
-                300,
             );
             write_png_rgb(dir.join(format!("pair_{i:05}.png")), &picture)?;
         }
@@ -226,14 +217,7 @@ pub fn evaluate(
 
 pub fn run(args: &EvalArgs) -> Result<()> {
     tch::set_num_threads(args.threads.max(1));
-    let device = if args.cuda {
-        if !tch::Cuda::is_available() {
-            return Err(BadInput("--cuda: no CUDA device is available".into()).into());
-        }
-        Device::Cuda(0)
-    } else {
-        Device::Cpu
-    };
+    let device = crate::parse_device(&args.device)?;
     if !args.weights.is_file() {
         return Err(BadInput(format!(
             "--weights {}: no such file",
@@ -247,14 +231,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
         std::fs::create_dir_all(dir)
             .with_context(|| format!("creating --dump-correspondences {}", dir.display()))?;
     }
-    let pnp = PnpRansacOptions {
-        seed: args.seed,
-        ..if args.opencv_pnp {
-            PnpRansacOptions::opencv_compatible()
-        } else {
-            PnpRansacOptions::default()
-        }
-    };
+    let pnp = pnp_options(args.opencv_pnp, args.seed);
     let eval = evaluate(
         &model,
         &bench,

@@ -75,6 +75,29 @@ enum BenchStage {
     Data(bench::BenchOptions),
 }
 
+/// The libtorch device of a `--device` argument: `cpu`, `cuda` (the first GPU) or `cuda:N`;
+/// bad input when it is malformed or not present on this machine.
+pub(crate) fn parse_device(name: &str) -> anyhow::Result<tch::Device> {
+    let device = match name {
+        "cpu" => tch::Device::Cpu,
+        "cuda" => tch::Device::Cuda(0),
+        other => match other.strip_prefix("cuda:").and_then(|i| i.parse().ok()) {
+            Some(i) => tch::Device::Cuda(i),
+            None => {
+                return Err(
+                    BadInput(format!("--device {other}: expected cpu, cuda or cuda:N")).into(),
+                )
+            }
+        },
+    };
+    if let tch::Device::Cuda(i) = device {
+        if !tch::Cuda::is_available() || i >= tch::Cuda::device_count() as usize {
+            return Err(BadInput(format!("--device {name}: no such CUDA device here")).into());
+        }
+    }
+    Ok(device)
+}
+
 /// An error that is the user's input's fault (exit code 2) rather than a failure (exit code 1).
 #[derive(Debug, thiserror::Error)]
 #[error("{0}")]

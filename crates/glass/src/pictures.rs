@@ -4,6 +4,8 @@
 use glass_geometry::{Intrinsics, Pixel, Se3};
 use image::{Rgb, RgbImage};
 
+use crate::registration::Correspondences;
+
 /// Green: a match within this many pixels of its true projection (or a PnP inlier when the
 /// truth is unknown); red otherwise.
 pub const MATCH_OK_PX: f64 = 30.0;
@@ -173,6 +175,26 @@ pub fn truth_colours(
             }
         })
         .collect()
+}
+
+/// The match picture of a pair whose truth is known: the cloud rendered with the true pose,
+/// lines coloured by [`truth_colours`], at most 300 of them.
+pub fn truth_match_picture(
+    image: &RgbImage,
+    k: &Intrinsics,
+    correspondences: &Correspondences,
+    cloud: &[[f32; 3]],
+    cloud_to_camera_gt: &Se3,
+) -> RgbImage {
+    let c = correspondences;
+    let matches: Vec<(Pixel, [f32; 3])> = c
+        .pixels
+        .iter()
+        .copied()
+        .zip(c.points_m.iter().copied())
+        .collect();
+    let colours = truth_colours(&matches, cloud_to_camera_gt, k);
+    match_picture(image, cloud, cloud_to_camera_gt, k, &matches, &colours, 300)
 }
 
 #[cfg(test)]

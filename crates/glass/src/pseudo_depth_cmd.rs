@@ -28,13 +28,6 @@ use tch::{Device, Kind, Tensor};
 
 use crate::BadInput;
 
-/// Where the model runs.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum DeviceArg {
-    Cpu,
-    Cuda,
-}
-
 #[derive(Debug, clap::Args)]
 pub struct PseudoDepthArgs {
     /// Depth Anything v2 weights (Hugging Face `model.safetensors`).
@@ -49,9 +42,9 @@ pub struct PseudoDepthArgs {
     /// Output folder (not inside --data); created if absent.
     #[arg(long)]
     pub out: PathBuf,
-    /// Where the model runs.
-    #[arg(long, value_enum, default_value_t = DeviceArg::Cpu)]
-    pub device: DeviceArg,
+    /// Where the model runs: cpu, cuda or cuda:N.
+    #[arg(long, default_value = "cpu")]
+    pub device: String,
     /// Recompute every image, also those whose output exists.
     #[arg(long)]
     pub force: bool,
@@ -93,11 +86,7 @@ pub fn run(args: &PseudoDepthArgs) -> Result<()> {
         )));
     }
     let config = DepthAnythingConfig::from_hf_json(&config_path).map_err(|e| bad(e.to_string()))?;
-    let device = match args.device {
-        DeviceArg::Cpu => Device::Cpu,
-        DeviceArg::Cuda if tch::Cuda::is_available() => Device::Cuda(0),
-        DeviceArg::Cuda => return Err(bad("--device cuda: no CUDA device is available".into())),
-    };
+    let device = crate::parse_device(&args.device)?;
     let model =
         DepthAnything::load(&args.weights, &config, device).map_err(|e| bad(e.to_string()))?;
     let manifest_base = PseudoDepthManifest {

@@ -8,7 +8,6 @@ use std::time::Instant;
 use anyhow::Result;
 use glass_data::formats::read_cloud;
 use glass_data::io::{read_rgb, write_png_rgb};
-use glass_geometry::pnp::PnpRansacOptions;
 use glass_geometry::voxel::{voxel_downsample, CellOrder, GridAnchor};
 use glass_geometry::{Intrinsics, Pixel};
 use glass_model::checkpoint;
@@ -18,7 +17,7 @@ use rand_chacha::ChaCha8Rng;
 use tch::Device;
 
 use crate::pictures::{match_picture, projection_overlay};
-use crate::registration::{network_image, network_input, register};
+use crate::registration::{network_image, network_input, pnp_options, register};
 use crate::BadInput;
 
 /// Fewer cloud points than this after voxelisation cannot fill the coarse nodes.
@@ -132,14 +131,7 @@ pub fn run(args: &RegisterArgs) -> Result<()> {
     }
     let (net_image, net_k) = network_image(image.clone(), &k, &config)?;
     let (_, input) = network_input(&net_image, &cloud, &config, Device::Cpu)?;
-    let pnp = PnpRansacOptions {
-        seed: args.seed,
-        ..if args.opencv_pnp {
-            PnpRansacOptions::opencv_compatible()
-        } else {
-            PnpRansacOptions::default()
-        }
-    };
+    let pnp = pnp_options(args.opencv_pnp, args.seed);
     let registration = register(&model, &input, &net_k, &pnp)?;
     let c = &registration.correspondences;
     std::fs::create_dir_all(&args.out).map_err(|e| bad("--out", &args.out, e))?;

@@ -218,6 +218,17 @@ pub fn register(
     })
 }
 
+/// PnP-RANSAC settings of the commands: ours (Lambda Twist, SPRT, local optimisation) or, with
+/// `opencv`, the paper's `cv2.solvePnPRansac` call; seeded.
+pub fn pnp_options(opencv: bool, seed: u64) -> PnpRansacOptions {
+    let base = if opencv {
+        PnpRansacOptions::opencv_compatible()
+    } else {
+        PnpRansacOptions::default()
+    };
+    PnpRansacOptions { seed, ..base }
+}
+
 /// The ground-truth patch pairs of a training target as the metrics take them.
 pub fn patch_overlaps(coarse: &CoarseGroundTruth) -> Result<Vec<PatchPairOverlap>> {
     let img: Vec<i64> = to_cpu_vec(&coarse.img_nodes, Kind::Int64)?;

@@ -123,27 +123,6 @@ fn bad(message: impl Into<String>) -> anyhow::Error {
     anyhow::Error::new(BadInput(message.into()))
 }
 
-fn parse_device(name: &str) -> Result<Device> {
-    let device = match name {
-        "cpu" => Device::Cpu,
-        "cuda" => Device::Cuda(0),
-        other => match other.strip_prefix("cuda:").and_then(|i| i.parse().ok()) {
-            Some(i) => Device::Cuda(i),
-            None => {
-                return Err(bad(format!(
-                    "--device {other}: expected cpu, cuda or cuda:N"
-                )))
-            }
-        },
-    };
-    if let Device::Cuda(i) = device {
-        if !tch::Cuda::is_available() || i >= tch::Cuda::device_count() as usize {
-            return Err(bad(format!("--device {name}: no such CUDA device here")));
-        }
-    }
-    Ok(device)
-}
-
 /// Writes `bytes` to `dir/name` through a temporary file and a rename.
 fn write_file_atomic(
     dir: &Path,
@@ -250,7 +229,7 @@ pub fn run(args: &TrainArgs) -> Result<()> {
         }
     }
     tch::set_num_threads(args.threads);
-    let device = parse_device(&args.device)?;
+    let device = crate::parse_device(&args.device)?;
 
     // The run folder.
     let in_use = out.is_dir()

@@ -2,64 +2,17 @@
 //! prepared with `glass prepare 7scenes`) with random tiny-glass weights: the per-scene table,
 //! the JSON and CSV reports, the correspondence dumps, and bad input.
 
-use std::path::Path;
-use std::process::{Command, Output};
+mod common;
 
+use common::{glass, ok, tiny_benchmark};
 use glass_model::{checkpoint, Matr, MatrConfig};
 use tch::Device;
-
-fn glass(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_glass"))
-        .args(args)
-        .output()
-        .expect("the glass binary runs")
-}
-
-fn ok(out: &Output) -> String {
-    let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
-    assert!(
-        out.status.success(),
-        "{stdout}\n{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    stdout
-}
-
-fn tiny_benchmark(dir: &Path) -> String {
-    let raw = dir.join("raw");
-    let out = dir.join("prepared");
-    let (raw_s, out_s) = (raw.to_str().unwrap(), out.to_str().unwrap());
-    ok(&glass(&[
-        "synth",
-        "--out",
-        raw_s,
-        "--scenes",
-        "1",
-        "--frames",
-        "150",
-        "--sequences",
-        "3",
-        "--seed",
-        "21",
-        "--clean",
-    ]));
-    ok(&glass(&[
-        "prepare",
-        "7scenes",
-        "--raw",
-        raw_s,
-        "--out",
-        out_s,
-        "--pixel-stride",
-        "4",
-    ]));
-    out_s.to_string()
-}
 
 #[test]
 fn eval_prints_the_tables_and_writes_the_reports() {
     let dir = tempfile::tempdir().unwrap();
-    let data = tiny_benchmark(dir.path());
+    let data = tiny_benchmark(dir.path(), 150, 3, 21);
+    let data = data.to_str().unwrap().to_string();
     let config = MatrConfig::preset("tiny-glass").unwrap();
     let model = Matr::new(&config, Device::Cpu, 3).unwrap();
     let weights = dir.path().join("tiny.safetensors");

@@ -3,21 +3,12 @@
 //! pictures, and inputs that do not fit together.
 
 use std::path::Path;
-use std::process::{Command, Output};
 
+mod common;
+
+use common::{glass, stderr, tiny_benchmark};
 use glass_model::{checkpoint, Matr, MatrConfig};
 use tch::Device;
-
-fn glass(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_glass"))
-        .args(args)
-        .output()
-        .expect("the glass binary runs")
-}
-
-fn stderr(out: &Output) -> String {
-    String::from_utf8_lossy(&out.stderr).into_owned()
-}
 
 fn write(path: &Path, text: &str) -> String {
     std::fs::write(path, text).unwrap();
@@ -27,36 +18,7 @@ fn write(path: &Path, text: &str) -> String {
 #[test]
 fn register_reports_a_pose_or_a_clear_failure_and_rejects_misfits() {
     let dir = tempfile::tempdir().unwrap();
-    let raw = dir.path().join("raw");
-    let prepared = dir.path().join("prepared");
-    let run = |args: &[&str]| {
-        let out = glass(args);
-        assert!(out.status.success(), "{}", stderr(&out));
-    };
-    run(&[
-        "synth",
-        "--out",
-        raw.to_str().unwrap(),
-        "--scenes",
-        "1",
-        "--frames",
-        "60",
-        "--sequences",
-        "1",
-        "--seed",
-        "31",
-        "--clean",
-    ]);
-    run(&[
-        "prepare",
-        "7scenes",
-        "--raw",
-        raw.to_str().unwrap(),
-        "--out",
-        prepared.to_str().unwrap(),
-        "--pixel-stride",
-        "4",
-    ]);
+    let prepared = tiny_benchmark(dir.path(), 60, 1, 31);
     let seq = prepared.join("data/synth-000/seq-01");
     let image = seq.join("color_001.png");
     let cloud = seq.join("cloud_000.npy");

@@ -3,28 +3,12 @@
 //! has pixel-point pairs and positive patch pairs. A small clean render (1 scene, 2 walks of
 //! 50 frames) keeps it within seconds.
 
-use std::process::{Command, Output};
+mod common;
 
+use common::{glass, ok};
 use glass_data::gt::{self, GtConfig};
 use glass_data::matr::MatrBenchmark;
 use glass_geometry::pyramid::{GraphPyramid, PyramidConfig, BENCH_NEIGHBOUR_LIMITS};
-
-fn glass(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_glass"))
-        .args(args)
-        .output()
-        .expect("the glass binary runs")
-}
-
-fn ok(out: &Output) -> String {
-    let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
-    assert!(
-        out.status.success(),
-        "{stdout}\n{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    stdout
-}
 
 #[test]
 fn synthetic_scenes_prepare_into_pairs_with_ground_truth() {

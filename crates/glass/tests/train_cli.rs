@@ -13,26 +13,11 @@
 //! compiling, a step took 10x longer (OpenMP threads competing with the compiler).
 
 use std::path::Path;
-use std::process::{Command, Output};
 
+mod common;
+
+use common::{glass, ok, tiny_benchmark};
 use glass_model::checkpoint::read_tensor_file;
-
-fn glass(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_glass"))
-        .args(args)
-        .output()
-        .expect("the glass binary runs")
-}
-
-fn ok(out: &Output) -> String {
-    let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
-    assert!(
-        out.status.success(),
-        "{stdout}\n{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    stdout
-}
 
 /// The log rows without the wall-clock seconds.
 fn log_rows(run: &Path) -> Vec<String> {
@@ -72,33 +57,8 @@ fn assert_same_tensors(a: &Path, b: &Path) {
 #[test]
 fn train_resume_gives_the_losses_and_weights_of_a_straight_run() {
     let dir = tempfile::tempdir().unwrap();
-    let raw = dir.path().join("raw");
-    let data = dir.path().join("prepared");
-    let (raw_s, data_s) = (raw.to_str().unwrap(), data.to_str().unwrap());
-    ok(&glass(&[
-        "synth",
-        "--out",
-        raw_s,
-        "--scenes",
-        "1",
-        "--frames",
-        "100",
-        "--sequences",
-        "2",
-        "--seed",
-        "11",
-        "--clean",
-    ]));
-    ok(&glass(&[
-        "prepare",
-        "7scenes",
-        "--raw",
-        raw_s,
-        "--out",
-        data_s,
-        "--pixel-stride",
-        "4",
-    ]));
+    let data = tiny_benchmark(dir.path(), 100, 2, 11);
+    let data_s = data.to_str().unwrap();
     let metadata = data.join("metadata");
     std::fs::copy(metadata.join("test.pkl"), metadata.join("val.pkl")).unwrap();
 

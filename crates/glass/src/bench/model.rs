@@ -59,9 +59,9 @@ pub struct ModelBenchArgs {
     /// Points of the synthetic fragment.
     #[arg(long, default_value_t = 25_000)]
     pub points: usize,
-    /// Run on the first CUDA device (errors when there is none).
-    #[arg(long)]
-    pub cuda: bool,
+    /// Where the network runs: cpu, cuda or cuda:N (bad input when absent).
+    #[arg(long, default_value = "cpu")]
+    pub device: String,
     /// Print one JSON object per measurement instead of a table.
     #[arg(long)]
     pub json: bool,
@@ -139,14 +139,7 @@ const RECORDED_PYTORCH_PEAK_MB: f64 = 2300.0;
 
 pub fn run(args: &ModelBenchArgs) -> Result<()> {
     tch::set_num_threads(args.threads.max(1));
-    let device = if args.cuda {
-        if !tch::Cuda::is_available() {
-            return Err(BadInput("--cuda: no CUDA device is available".into()).into());
-        }
-        Device::Cuda(0)
-    } else {
-        Device::Cpu
-    };
+    let device = crate::parse_device(&args.device)?;
     let mut model = match &args.weights {
         Some(path) => checkpoint::load(path, device).map_err(|e| BadInput(e.to_string()))?,
         None => {
@@ -219,7 +212,7 @@ pub fn run(args: &ModelBenchArgs) -> Result<()> {
     };
     results.extend(stages);
 
-    let anchor = if args.no_anchor || args.cuda {
+    let anchor = if args.no_anchor || device != Device::Cpu {
         None
     } else if has_glass {
         eprintln!(
@@ -248,8 +241,10 @@ pub fn run(args: &ModelBenchArgs) -> Result<()> {
     };
 
     let mut reporter = Reporter::new(args.json);
-    let recorded =
-        args.config == "paper-7scenes" && args.weights.is_none() && args.threads == 2 && !args.cuda;
+    let recorded = args.config == "paper-7scenes"
+        && args.weights.is_none()
+        && args.threads == 2
+        && device == Device::Cpu;
     for (name, ms, peak) in results {
         let mut m = Measurement::new(name, ms)
             .with_extra("threads", args.threads)
