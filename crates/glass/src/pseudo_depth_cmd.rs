@@ -26,6 +26,8 @@ use image::RgbImage;
 use indicatif::{ProgressBar, ProgressStyle};
 use tch::{Device, Kind, Tensor};
 
+use glass_data::matr::{MatrBenchmark, SPLITS};
+
 use crate::BadInput;
 
 #[derive(Debug, clap::Args)]
@@ -36,7 +38,9 @@ pub struct PseudoDepthArgs {
     /// The model's Hugging Face `config.json` (default: `config.json` next to the weights).
     #[arg(long)]
     pub hf_config: Option<PathBuf>,
-    /// A raw 7-Scenes tree: one scene folder or a folder of scene folders.
+    /// A raw 7-Scenes tree (one scene folder or a folder of scene folders), or a prepared
+    /// benchmark (`glass prepare` output): then the predictions mirror its `data/` folder, as
+    /// `glass train --label-depth` reads them.
     #[arg(long)]
     pub data: PathBuf,
     /// Output folder (not inside --data); created if absent.
@@ -103,7 +107,7 @@ pub fn run(args: &PseudoDepthArgs) -> Result<()> {
     };
     check_previous_run(&args.out, &manifest_base, args.force)?;
 
-    let images = colour_images(&args.data)?;
+    let (root, images) = colour_images(&args.data)?;
     let bar = ProgressBar::new(images.len() as u64).with_style(
         ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} images, {elapsed} (eta {eta})")
             .unwrap_or_else(|_| ProgressStyle::default_bar())
@@ -119,7 +123,7 @@ pub fn run(args: &PseudoDepthArgs) -> Result<()> {
             bar.inc(1);
             continue;
         }
-        let rgb = read_rgb(args.data.join(relative))?;
+        let rgb = read_rgb(root.join(relative))?;
         let depth = predict(&model, &rgb, device)
             .with_context(|| format!("Depth Anything on {}", relative.display()))?;
         write_pseudo_depth_npy(
@@ -166,8 +170,32 @@ fn check_previous_run(out: &Path, expected: &PseudoDepthManifest, force: bool) -
     Ok(())
 }
 
-/// Every colour image of the tree, relative to `data`, in scene / sequence / frame order.
-fn colour_images(data: &Path) -> Result<Vec<PathBuf>> {
+/// The colour images to predict and the folder they are relative to: for a prepared benchmark
+/// (`metadata/` + `data/`, from `glass prepare`), every image of its splits relative to `data/`,
+/// so that `glass train --label-depth OUT` finds them; for a raw 7-Scenes tree, every colour
+/// image relative to `data`, in scene / sequence / frame order.
+fn colour_images(data: &Path) -> Result<(PathBuf, Vec<PathBuf>)> {
+    if data.join("metadata").is_dir() {
+        let bench = MatrBenchmark::open(data).map_err(|e| bad(e.to_string()))?;
+        let mut images: Vec<PathBuf> = Vec::new();
+        for split in SPLITS {
+            if bench.metadata_path(split).is_err() {
+                continue;
+            }
+            for pair in bench.read_split(split)? {
+                images.push(PathBuf::from(pair.image_file));
+            }
+        }
+        images.sort();
+        images.dedup();
+        if images.is_empty() {
+            return Err(bad(format!(
+                "--data {}: the benchmark has no pairs",
+                data.display()
+            )));
+        }
+        return Ok((bench.data_path(""), images));
+    }
     let mut images = Vec::new();
     for scene in open_root(data, None)? {
         for sequence in &scene.sequences {
@@ -183,7 +211,7 @@ fn colour_images(data: &Path) -> Result<Vec<PathBuf>> {
     if images.is_empty() {
         return Err(bad(format!("--data {}: no colour images", data.display())));
     }
-    Ok(images)
+    Ok((data.to_path_buf(), images))
 }
 
 /// The model's prediction for one image, resized back to its size: `H * W` values, row-major.

@@ -176,3 +176,80 @@ fn pseudo_depth_on_a_tiny_synthetic_tree() {
     args[2] = other.to_str().unwrap();
     check_bad(&args, "dinov2_tiny.safetensors");
 }
+
+#[test]
+fn pseudo_depth_of_a_prepared_benchmark_feeds_train_label_depth() {
+    let dir = tempfile::tempdir().unwrap();
+    let raw = dir.path().join("raw");
+    let prepared = dir.path().join("prepared");
+    let pseudo = dir.path().join("pseudo");
+    let run = |args: &[&str]| {
+        let out = glass(args);
+        assert!(out.status.success(), "{args:?}: {}", text(&out.stderr));
+        text(&out.stdout)
+    };
+    run(&[
+        "synth",
+        "--out",
+        raw.to_str().unwrap(),
+        "--scenes",
+        "1",
+        "--frames",
+        "60",
+        "--sequences",
+        "1",
+        "--seed",
+        "9",
+        "--clean",
+    ]);
+    run(&[
+        "prepare",
+        "7scenes",
+        "--raw",
+        raw.to_str().unwrap(),
+        "--out",
+        prepared.to_str().unwrap(),
+        "--pixel-stride",
+        "4",
+    ]);
+    let weights = fixture("depth_anything_tiny.safetensors");
+    let config = fixture("depth_anything_tiny_config.json");
+    let stdout = run(&[
+        "pseudo-depth",
+        "--weights",
+        weights.to_str().unwrap(),
+        "--hf-config",
+        config.to_str().unwrap(),
+        "--data",
+        prepared.to_str().unwrap(),
+        "--out",
+        pseudo.to_str().unwrap(),
+    ]);
+    let bench = glass_data::matr::MatrBenchmark::open(&prepared).unwrap();
+    let pairs = bench.read_split("train").unwrap();
+    assert!(!pairs.is_empty());
+    // Every pair's image has its prediction where `train --label-depth` looks.
+    for pair in &pairs {
+        let depth = read_pseudo_depth(&pseudo, &pair.image_file).unwrap();
+        assert_eq!((depth.width, depth.height), (640, 480), "{stdout}");
+    }
+    let out = dir.path().join("run");
+    let stdout = run(&[
+        "train",
+        "--config",
+        "tiny-glass",
+        "--data",
+        prepared.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--epochs",
+        "1",
+        "--max-pairs",
+        "1",
+        "--threads",
+        "1",
+        "--label-depth",
+        pseudo.to_str().unwrap(),
+    ]);
+    assert!(out.join("last.safetensors").is_file(), "{stdout}");
+}
