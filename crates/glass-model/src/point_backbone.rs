@@ -42,6 +42,46 @@ pub struct PointPyramid {
     pub coarse_normals: Option<Tensor>,
 }
 
+/// Estimated bytes the point backbone's KPConv layers need on `pyramid`: each layer of `M`
+/// queries with `H` neighbours, `K` kernel points and `C` input channels holds about
+/// `4 M H (5 K + C)` bytes of transient tensors (kernel offsets, distances, influences, gathered
+/// features). Inference needs the largest layer at a time; training keeps every layer's for the
+/// backward pass, so the sum. An estimate for guarding allocations, not an exact figure.
+pub fn kpconv_memory_estimate_bytes(
+    config: &PointBackboneConfig,
+    pyramid: &PointPyramid,
+    training: bool,
+) -> u64 {
+    let c = config.init_dim as u64;
+    let k = config.kernel_size as u64;
+    let width = |t: &Tensor| t.size().get(1).copied().unwrap_or(0) as u64;
+    let n = |i: usize| pyramid.len(i) as u64;
+    // (queries, neighbour-table width, input channels) per KPConv, in the order of the encoder:
+    // encoder1_1 and the three blocks of every later stage (bottlenecks are out / 4 wide).
+    let mut layers = vec![
+        (n(0), width(&pyramid.neighbours[0]), config.input_dim as u64),
+        (n(0), width(&pyramid.neighbours[0]), c / 2),
+    ];
+    for stage in 1..NUM_STAGES {
+        let bottleneck = (c << stage) / 2; // (2c * 2^stage) / 4 of the stage's output width
+        layers.push((
+            n(stage),
+            width(&pyramid.subsampling[stage - 1]),
+            bottleneck / 2,
+        ));
+        layers.push((n(stage), width(&pyramid.neighbours[stage]), bottleneck));
+        layers.push((n(stage), width(&pyramid.neighbours[stage]), bottleneck));
+    }
+    let bytes = layers
+        .iter()
+        .map(|&(m, h, c_in)| 4 * m * h * (5 * k + c_in));
+    if training {
+        bytes.sum()
+    } else {
+        bytes.max().unwrap_or(0)
+    }
+}
+
 /// GLASS's Point Normal Estimation Unit at the coarse nodes: PCA normals of the stage-0 points
 /// over their `normal_k` nearest neighbours (or the paper's adaptive k), oriented towards the
 /// cloud frame's origin (the sensor of a fragment fused in its first camera's frame); each

@@ -15,7 +15,9 @@ use glass_geometry::{DepthMap, Intrinsics, Pixel, Se3};
 use glass_model::image_backbone::image_tensor;
 use glass_model::loss::CoarseGroundTruth;
 use glass_model::model::{MatrInput, MatrMatches};
-use glass_model::point_backbone::{coarse_node_normals, PointPyramid};
+use glass_model::point_backbone::{
+    coarse_node_normals, kpconv_memory_estimate_bytes, PointPyramid,
+};
 use glass_model::{Matr, MatrConfig};
 use image::imageops::FilterType;
 use image::RgbImage;
@@ -80,19 +82,72 @@ pub fn network_image(
 }
 
 /// The graph pyramid of `cloud` (m) with the config's limits, as tensors, with the coarse-node
-/// normals when LGE is on.
+/// normals when LGE is on; bad input when the point backbone would not fit in memory (see
+/// [`check_memory`]).
 pub fn point_pyramid(
     cloud: &[[f32; 3]],
     config: &MatrConfig,
+    training: bool,
     device: Device,
 ) -> Result<(GraphPyramid, PointPyramid)> {
     let graph = GraphPyramid::build(cloud, &PyramidConfig::matr(neighbour_limits(config)?))?;
     let mut pyramid = PointPyramid::from_graph(&graph, device)?;
+    check_memory(config, &pyramid, training)?;
     let lge = &config.model.glass.lge;
     if lge.enabled {
         pyramid = pyramid.with_coarse_normals(&coarse_node_normals(&graph, lge)?)?;
     }
     Ok((graph, pyramid))
+}
+
+/// Environment variable that sets the memory limit of [`check_memory`], in GB.
+pub const MEMORY_LIMIT_ENV: &str = "GLASS_MAX_MEMORY_GB";
+
+/// The memory limit in bytes: `GLASS_MAX_MEMORY_GB`, else 90 % of the available memory
+/// (`MemAvailable` of /proc/meminfo), else no limit.
+pub fn memory_limit_bytes() -> Result<Option<u64>> {
+    if let Ok(text) = std::env::var(MEMORY_LIMIT_ENV) {
+        let gb: f64 = text
+            .trim()
+            .parse()
+            .ok()
+            .filter(|g: &f64| *g > 0.0)
+            .ok_or_else(|| {
+                BadInput(format!(
+                    "{MEMORY_LIMIT_ENV}={text}: expected a positive number of GB"
+                ))
+            })?;
+        return Ok(Some((gb * 1e9) as u64));
+    }
+    let meminfo = std::fs::read_to_string("/proc/meminfo").unwrap_or_default();
+    let available_kb = meminfo
+        .lines()
+        .find_map(|l| l.strip_prefix("MemAvailable:"))
+        .and_then(|v| v.split_whitespace().next()?.parse::<u64>().ok());
+    Ok(available_kb.map(|kb| kb * 1024 / 10 * 9))
+}
+
+/// Errors (bad input) when the point backbone's estimated memory on `pyramid`
+/// ([`kpconv_memory_estimate_bytes`]) exceeds [`memory_limit_bytes`], before anything big is
+/// allocated: running out of memory on large scenes is what users of the reference code meet.
+pub fn check_memory(config: &MatrConfig, pyramid: &PointPyramid, training: bool) -> Result<()> {
+    let Some(limit) = memory_limit_bytes()? else {
+        return Ok(());
+    };
+    let need = kpconv_memory_estimate_bytes(&config.model.point_backbone, pyramid, training);
+    if need > limit {
+        return Err(BadInput(format!(
+            "the point cloud needs about {:.1} GB in the point backbone ({} points at stage 0, \
+             {}), more than the {:.1} GB limit ({MEMORY_LIMIT_ENV} or 90 % of the free memory): \
+             subsample the cloud (a larger voxel, fewer points) or raise {MEMORY_LIMIT_ENV}",
+            need as f64 / 1e9,
+            pyramid.len(0),
+            if training { "training" } else { "inference" },
+            limit as f64 / 1e9
+        ))
+        .into());
+    }
+    Ok(())
 }
 
 /// The network input of an image already at the network size and a cloud.
@@ -110,7 +165,7 @@ pub fn network_input(
         config.model.image_backbone.input,
         device,
     )?;
-    let (graph, pyramid) = point_pyramid(cloud, config, device)?;
+    let (graph, pyramid) = point_pyramid(cloud, config, false, device)?;
     Ok((
         graph,
         MatrInput {

@@ -75,6 +75,16 @@ fn register_reports_a_pose_or_a_clear_failure_and_rejects_misfits() {
     let args = base(&zero_f, cloud);
     let out = glass(&args.iter().map(String::as_str).collect::<Vec<_>>());
     assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+    // The memory guard: a limit far below the point backbone's estimate is bad input that
+    // names the limit and how to raise it, before anything big is allocated.
+    let args = base(&k, cloud);
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_glass"))
+        .args(&args)
+        .env("GLASS_MAX_MEMORY_GB", "0.001")
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+    assert!(stderr(&out).contains("GLASS_MAX_MEMORY_GB") && stderr(&out).contains("GB"));
     let args = base(&k, "/nonexistent.ply");
     let out = glass(&args.iter().map(String::as_str).collect::<Vec<_>>());
     assert_eq!(out.status.code(), Some(2));

@@ -15,18 +15,16 @@ use glass_data::gt::normal_labels::{
 };
 use glass_data::gt::{self, GtConfig, PatchGrid};
 use glass_data::matr::{MatrBenchmark, MatrPair};
-use glass_geometry::pyramid::{GraphPyramid, PyramidConfig};
 use glass_geometry::{DepthMap, Intrinsics};
 use glass_model::config::MatrConfig;
 use glass_model::image_backbone::image_tensor;
 use glass_model::loss::{sample_pair_rows, CoarseGroundTruth, FinePairs};
 use glass_model::model::{MatrInput, NormalLabels, TrainingTargets};
-use glass_model::point_backbone::{coarse_node_normals, PointPyramid};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use tch::{Device, Kind, Tensor};
 
-use crate::registration::{neighbour_limits, network_image};
+use crate::registration::{network_image, point_pyramid};
 
 /// How samples are built.
 #[derive(Debug, Clone, PartialEq)]
@@ -126,7 +124,6 @@ fn build(
     seed: u64,
     device: Device,
 ) -> Result<(MatrInput, TrainingTargets)> {
-    let limits = neighbour_limits(config)?;
     let sample = bench.load(pair)?;
     let p = &config.model.patches;
     let (w, h) = (p.image_width as usize, p.image_height as usize);
@@ -159,7 +156,8 @@ fn build(
         cloud_to_camera = augmented.cloud_to_camera;
     }
 
-    let pyramid = GraphPyramid::build(&cloud, &PyramidConfig::matr(limits))?;
+    // Augmented samples are the training ones: their memory guard counts the backward pass.
+    let (pyramid, point_pyramid) = point_pyramid(&cloud, config, opts.augment, device)?;
     let gt_config = GtConfig {
         patch_grid: PatchGrid {
             rows: p.coarse_height as usize,
@@ -251,11 +249,6 @@ fn build(
         config.model.image_backbone.input,
         device,
     )?;
-    let mut point_pyramid = PointPyramid::from_graph(&pyramid, device)?;
-    if lge.enabled {
-        let normals = coarse_node_normals(&pyramid, lge)?;
-        point_pyramid = point_pyramid.with_coarse_normals(&normals)?;
-    }
     Ok((
         MatrInput {
             image,
