@@ -18,7 +18,7 @@ use serde::Serialize;
 use tch::Device;
 
 use crate::pictures::{projection_overlay, truth_match_picture};
-use crate::registration::{network_image, register};
+use crate::registration::register;
 use crate::train::sample::{build_sample, SampleOptions};
 use crate::BadInput;
 
@@ -96,22 +96,24 @@ pub fn run(weights: &Path, out: &Path, seed: u64, quiet: bool) -> Result<Registe
         pair.image_file, pair.cloud_file, pair.overlap
     ));
     let options = SampleOptions::default();
-    let (input, _) = build_sample(&bench, pair, model.config(), &options, seed, Device::Cpu)?;
-    let sample = bench.load(pair)?;
-    let (image, k) = network_image(sample.image.clone(), &sample.intrinsics, model.config())?;
-    let registration = register(&model, &input, &k, &PnpRansacOptions::default())?;
+    let sample = build_sample(&bench, pair, model.config(), &options, seed, Device::Cpu)?;
+    let k = sample.intrinsics;
+    let registration = register(&model, &sample.input, &k, &PnpRansacOptions::default())?;
     let pose = registration.pose.as_ref().map_err(|reason| {
         anyhow::anyhow!(
             "no pose: {reason} ({} correspondences)",
             registration.correspondences.pixels.len()
         )
     })?;
-    let errors =
-        RegistrationErrors::compute(&sample.cloud, &pair.cloud_to_image, &pose.cloud_to_camera);
+    let errors = RegistrationErrors::compute(
+        &sample.cloud,
+        &sample.cloud_to_camera,
+        &pose.cloud_to_camera,
+    );
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     let c = &registration.correspondences;
     let matches_png = out.join("matches.png");
-    let picture = truth_match_picture(&image, &k, c, &sample.cloud, &pair.cloud_to_image);
+    let picture = truth_match_picture(&sample.image, &k, c, &sample.cloud, &sample.cloud_to_camera);
     write_png_rgb(&matches_png, &picture)?;
     let projection_png = out.join("projection.png");
     let overlay = projection_overlay(

@@ -10,17 +10,12 @@ use glass_data::io::{write_atomic, write_png_rgb};
 use glass_data::matr::MatrBenchmark;
 use glass_geometry::metrics::{EvaluationReport, PairMetrics};
 use glass_geometry::pnp::PnpRansacOptions;
-use glass_geometry::{DepthMap, Intrinsics, Se3};
-use glass_model::model::{MatrInput, TrainingTargets};
 use glass_model::{checkpoint, Matr};
 use indicatif::{ProgressBar, ProgressStyle};
-use nalgebra::Matrix4;
-use tch::{Kind, Tensor};
 
 use crate::pictures::truth_match_picture;
 use crate::registration::{
-    network_image, pair_metrics, patch_overlaps, pnp_options, register, to_cpu_vec, PairTruth,
-    Registration,
+    pair_metrics, patch_overlaps, pnp_options, register, PairTruth, Registration,
 };
 use crate::train::sample::{build_sample, SampleOptions};
 use crate::BadInput;
@@ -76,42 +71,6 @@ pub struct Evaluation {
     pub pnp_s: f64,
 }
 
-fn tensor_f64(t: &Tensor) -> Result<Vec<f64>> {
-    to_cpu_vec(t, Kind::Double)
-}
-
-/// The network image's depth, intrinsics, true pose and fragment points of a built sample.
-struct SampleTruth {
-    depth: DepthMap,
-    intrinsics: Intrinsics,
-    cloud_to_camera: Se3,
-    points: Vec<[f32; 3]>,
-}
-
-fn sample_truth(input: &MatrInput, targets: &TrainingTargets) -> Result<SampleTruth> {
-    let s = targets.depth_mm.size();
-    let depth_m: Vec<f32> = tensor_f64(&targets.depth_mm)?
-        .iter()
-        .map(|mm| (mm / 1000.0) as f32)
-        .collect();
-    let depth = DepthMap::from_metres(s[1] as usize, s[0] as usize, depth_m)?;
-    let k = tensor_f64(&targets.intrinsics)?;
-    let intrinsics = Intrinsics::new(k[0], k[4], k[2], k[5])?;
-    let t = tensor_f64(&targets.cloud_to_camera)?;
-    let cloud_to_camera = Se3::from_matrix_orthonormalised(&Matrix4::from_row_slice(&t))?;
-    let xyz = tensor_f64(&input.pyramid.points[0])?;
-    let points = xyz
-        .chunks_exact(3)
-        .map(|p| [p[0] as f32, p[1] as f32, p[2] as f32])
-        .collect();
-    Ok(SampleTruth {
-        depth,
-        intrinsics,
-        cloud_to_camera,
-        points,
-    })
-}
-
 fn correspondences_csv(r: &Registration) -> String {
     let mask = r.pose.as_ref().ok().map(|p| &p.inlier_mask);
     let mut out = String::from("u,v,x_m,y_m,z_m,score,pnp_inlier\n");
@@ -163,20 +122,19 @@ pub fn evaluate(
     let mut metrics = Vec::with_capacity(pairs.len());
     let (mut network_s, mut pnp_s) = (0.0, 0.0);
     for (i, pair) in pairs.iter().enumerate() {
-        let (input, targets) = build_sample(bench, pair, model.config(), &options, seed, device)?;
-        let truth = sample_truth(&input, &targets)?;
-        let registration = register(model, &input, &truth.intrinsics, pnp)?;
+        let sample = build_sample(bench, pair, model.config(), &options, seed, device)?;
+        let registration = register(model, &sample.input, &sample.intrinsics, pnp)?;
         network_s += registration.network_s;
         pnp_s += registration.pnp_s;
-        let overlaps = patch_overlaps(&targets.coarse)?;
+        let overlaps = patch_overlaps(&sample.targets.coarse)?;
         let m = pair_metrics(
             &registration,
             &PairTruth {
                 scene: &pair.scene_name,
-                depth: &truth.depth,
-                intrinsics: &truth.intrinsics,
-                cloud_to_camera: &truth.cloud_to_camera,
-                fragment_points: &truth.points,
+                depth: &sample.depth,
+                intrinsics: &sample.intrinsics,
+                cloud_to_camera: &sample.cloud_to_camera,
+                fragment_points: &sample.cloud,
                 patch_pairs: Some(&overlaps),
             },
         );
@@ -186,14 +144,12 @@ pub fn evaluate(
                 dir.join(name),
                 correspondences_csv(&registration).as_bytes(),
             )?;
-            let sample = bench.load(pair)?;
-            let (image, k) = network_image(sample.image, &sample.intrinsics, model.config())?;
             let picture = truth_match_picture(
-                &image,
-                &k,
+                &sample.image,
+                &sample.intrinsics,
                 &registration.correspondences,
-                &truth.points,
-                &truth.cloud_to_camera,
+                &sample.cloud,
+                &sample.cloud_to_camera,
             );
             write_png_rgb(dir.join(format!("pair_{i:05}.png")), &picture)?;
         }

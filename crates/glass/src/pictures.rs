@@ -10,6 +10,11 @@ use crate::registration::Correspondences;
 /// truth is unknown); red otherwise.
 pub const MATCH_OK_PX: f64 = 30.0;
 
+/// Colour of a good match (within [`MATCH_OK_PX`], or a PnP inlier).
+pub const GOOD_MATCH: Rgb<u8> = Rgb([40, 220, 60]);
+/// Colour of a bad match.
+pub const BAD_MATCH: Rgb<u8> = Rgb([230, 40, 40]);
+
 /// A blue (near) -> green -> red (far) ramp over `t` in [0, 1].
 pub fn ramp(t: f64) -> Rgb<u8> {
     let t = t.clamp(0.0, 1.0);
@@ -169,9 +174,9 @@ pub fn truth_colours(
                 .project(pc, 1e-6)
                 .is_some_and(|q| (q.u - pixel.u).hypot(q.v - pixel.v) <= MATCH_OK_PX);
             if ok {
-                Rgb([40, 220, 60])
+                GOOD_MATCH
             } else {
-                Rgb([230, 40, 40])
+                BAD_MATCH
             }
         })
         .collect()
@@ -218,7 +223,7 @@ mod tests {
         let near = (Pixel { u: 70.0, v: 50.0 }, p);
         let far = (Pixel { u: 85.0, v: 50.0 }, p);
         let c = truth_colours(&[near, far], &Se3::identity(), &k);
-        assert_eq!(c[0].0, [40, 220, 60]);
-        assert_eq!(c[1].0, [230, 40, 40]);
+        assert_eq!(c[0], GOOD_MATCH);
+        assert_eq!(c[1], BAD_MATCH);
     }
 }

@@ -16,7 +16,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use tch::Device;
 
-use crate::pictures::{match_picture, projection_overlay};
+use crate::pictures::{match_picture, projection_overlay, BAD_MATCH, GOOD_MATCH};
 use crate::registration::{network_image, network_input, pnp_options, register};
 use crate::BadInput;
 
@@ -154,13 +154,7 @@ pub fn run(args: &RegisterArgs) -> Result<()> {
     let colours: Vec<Rgb<u8>> = pose
         .inlier_mask
         .iter()
-        .map(|&inlier| {
-            if inlier {
-                Rgb([40, 220, 60])
-            } else {
-                Rgb([230, 40, 40])
-            }
-        })
+        .map(|&inlier| if inlier { GOOD_MATCH } else { BAD_MATCH })
         .collect();
     let picture = match_picture(
         &net_image,

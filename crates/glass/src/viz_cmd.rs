@@ -214,27 +214,6 @@ fn put(img: &mut RgbImage, x: i64, y: i64, c: [u8; 3]) {
     }
 }
 
-fn line(img: &mut RgbImage, (x0, y0): (i64, i64), (x1, y1): (i64, i64), c: [u8; 3]) {
-    let (dx, dy) = ((x1 - x0).abs(), -(y1 - y0).abs());
-    let (sx, sy) = (if x0 < x1 { 1 } else { -1 }, if y0 < y1 { 1 } else { -1 });
-    let (mut x, mut y, mut err) = (x0, y0, dx + dy);
-    loop {
-        put(img, x, y, c);
-        if x == x1 && y == y1 {
-            break;
-        }
-        let e2 = 2 * err;
-        if e2 >= dy {
-            err += dy;
-            x += sx;
-        }
-        if e2 <= dx {
-            err += dx;
-            y += sy;
-        }
-    }
-}
-
 fn disc(img: &mut RgbImage, (cx, cy): (i64, i64), radius: i64, fill: [u8; 3]) {
     for y in -radius - 1..=radius + 1 {
         for x in -radius - 1..=radius + 1 {
@@ -318,7 +297,7 @@ fn draw(
         }
         let radius = 2 + level.level as i64;
         for &(centre, centroid, _) in &marks {
-            line(&mut panel, centre, centroid, [255, 255, 255]);
+            crate::pictures::draw_line(&mut panel, centre, centroid, Rgb([255, 255, 255]));
         }
         for &(_, centroid, colour) in &marks {
             disc(&mut panel, centroid, radius, colour);

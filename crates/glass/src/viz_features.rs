@@ -125,14 +125,15 @@ pub fn run(args: &FeatureArgs) -> Result<()> {
             pairs.len()
         ))
     })?;
-    let (input, _) = build_sample(
+    let input = build_sample(
         &bench,
         pair,
         model.config(),
         &SampleOptions::default(),
         args.seed,
         Device::Cpu,
-    )?;
+    )?
+    .input;
     let features = tch::no_grad(|| model.features(&input))?;
     let (img, pcd) = match args.features {
         FeatureLevel::Coarse => (&features.img_feats_c, &features.pcd_feats_c),

@@ -5,7 +5,7 @@
 
 mod common;
 
-use common::{glass, ok};
+use common::tiny_benchmark;
 use glass_data::gt::{self, GtConfig};
 use glass_data::matr::MatrBenchmark;
 use glass_geometry::pyramid::{GraphPyramid, PyramidConfig, BENCH_NEIGHBOUR_LIMITS};
@@ -13,35 +13,7 @@ use glass_geometry::pyramid::{GraphPyramid, PyramidConfig, BENCH_NEIGHBOUR_LIMIT
 #[test]
 fn synthetic_scenes_prepare_into_pairs_with_ground_truth() {
     let dir = tempfile::tempdir().unwrap();
-    let raw = dir.path().join("raw");
-    let out = dir.path().join("prepared");
-    let (raw_s, out_s) = (raw.to_str().unwrap(), out.to_str().unwrap());
-    ok(&glass(&[
-        "synth",
-        "--out",
-        raw_s,
-        "--scenes",
-        "1",
-        "--frames",
-        "100",
-        "--sequences",
-        "2",
-        "--seed",
-        "11",
-        "--clean",
-    ]));
-    let report = ok(&glass(&[
-        "prepare",
-        "7scenes",
-        "--raw",
-        raw_s,
-        "--out",
-        out_s,
-        "--pixel-stride",
-        "4",
-    ]));
-    eprintln!("{report}");
-
+    let out = tiny_benchmark(dir.path(), 100, 2, 11);
     let bench = MatrBenchmark::open(&out).unwrap();
     let train = bench.read_split("train").unwrap();
     let test = bench.read_split("test").unwrap();

@@ -147,7 +147,8 @@ pub fn train_step(
     epoch_f: f64,
 ) -> Result<(LossTerms, f64)> {
     let start = std::time::Instant::now();
-    let (input, targets) = build_sample(cx.bench, pair, cx.config, cx.sample, seed, cx.device)?;
+    let crate::train::sample::Sample { input, targets, .. } =
+        build_sample(cx.bench, pair, cx.config, cx.sample, seed, cx.device)?;
     let sample_secs = start.elapsed().as_secs_f64();
     let features = model.features(&input)?;
     let losses = model.loss(&features, &input.pyramid, &targets, epoch_f)?;
@@ -186,7 +187,7 @@ pub fn validate(
     };
     let mut sum = LossTerms::default();
     for (i, pair) in pairs.iter().enumerate() {
-        let (input, targets) = build_sample(
+        let crate::train::sample::Sample { input, targets, .. } = build_sample(
             cx.bench,
             pair,
             cx.config,

@@ -15,11 +15,12 @@ use glass_data::gt::normal_labels::{
 };
 use glass_data::gt::{self, GtConfig, PatchGrid};
 use glass_data::matr::{MatrBenchmark, MatrPair};
-use glass_geometry::{DepthMap, Intrinsics};
+use glass_geometry::{DepthMap, Intrinsics, Se3};
 use glass_model::config::MatrConfig;
 use glass_model::image_backbone::image_tensor;
 use glass_model::loss::{sample_pair_rows, CoarseGroundTruth, FinePairs};
 use glass_model::model::{MatrInput, NormalLabels, TrainingTargets};
+use image::RgbImage;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use tch::{Device, Kind, Tensor};
@@ -97,6 +98,25 @@ fn i64_tensor(v: &[u32], device: Device) -> Tensor {
     Tensor::from_slice(&v.iter().map(|&i| i64::from(i)).collect::<Vec<_>>()).to_device(device)
 }
 
+/// One pair ready for the network, with what it was built from at the network's size.
+#[derive(Debug)]
+pub struct Sample {
+    /// The network input.
+    pub input: MatrInput,
+    /// The training targets (ground truth).
+    pub targets: TrainingTargets,
+    /// The image at the network's size.
+    pub image: RgbImage,
+    /// The depth at the network's size, m.
+    pub depth: DepthMap,
+    /// The intrinsics of `image`.
+    pub intrinsics: Intrinsics,
+    /// The (subsampled, possibly augmented) cloud = the pyramid's stage 0, m.
+    pub cloud: Vec<[f32; 3]>,
+    /// The true cloud -> camera transform of `cloud`.
+    pub cloud_to_camera: Se3,
+}
+
 /// The pair's network input and training targets (see the module docs). Errors name the pair.
 pub fn build_sample(
     bench: &MatrBenchmark,
@@ -105,7 +125,7 @@ pub fn build_sample(
     opts: &SampleOptions,
     seed: u64,
     device: Device,
-) -> Result<(MatrInput, TrainingTargets)> {
+) -> Result<Sample> {
     build(bench, pair, config, opts, seed, device).with_context(|| {
         format!(
             "sample {} / {} ({})",
@@ -123,7 +143,7 @@ fn build(
     opts: &SampleOptions,
     seed: u64,
     device: Device,
-) -> Result<(MatrInput, TrainingTargets)> {
+) -> Result<Sample> {
     let sample = bench.load(pair)?;
     let p = &config.model.patches;
     let (w, h) = (p.image_width as usize, p.image_height as usize);
@@ -242,20 +262,25 @@ fn build(
         normal_labels,
     };
 
-    let image = image_tensor(
+    let image_input = image_tensor(
         image.as_raw(),
         w,
         h,
         config.model.image_backbone.input,
         device,
     )?;
-    Ok((
-        MatrInput {
-            image,
+    Ok(Sample {
+        input: MatrInput {
+            image: image_input,
             pyramid: point_pyramid,
         },
         targets,
-    ))
+        image,
+        depth,
+        intrinsics,
+        cloud,
+        cloud_to_camera,
+    })
 }
 
 /// GLASS's pseudo-normal labels on the coarse grid, from the sensor depth (already at the
