@@ -65,6 +65,32 @@ fn eval_prints_the_tables_and_writes_the_reports() {
     assert!(viz.contains("MMD^2") && picture.is_file(), "{viz}");
 
     // Bad input: exit code 2 and one line naming the problem.
+    let w = weights.to_str().unwrap();
+    let no_gpu = glass(&[
+        "eval",
+        "--weights",
+        w,
+        "--data",
+        &data,
+        "--device",
+        "cuda:7",
+    ]);
+    assert_eq!(no_gpu.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&no_gpu.stderr).contains("--device cuda:7"));
+    let bad_device = glass(&["eval", "--weights", w, "--data", &data, "--device", "tpu"]);
+    assert_eq!(bad_device.status.code(), Some(2));
+    let no_pair = glass(&[
+        "viz",
+        "features",
+        "--weights",
+        w,
+        "--data",
+        &data,
+        "--pair",
+        "999",
+    ]);
+    assert_eq!(no_pair.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&no_pair.stderr).contains("--pair 999"));
     let missing = glass(&[
         "eval",
         "--weights",
