@@ -114,13 +114,14 @@ impl FrameFolder {
         let rgb = read_rgb(&color_path)?;
         if (rgb.width() as usize, rgb.height() as usize) != (depth.width, depth.height) {
             return Err(DataError::Format {
-                path: color_path,
+                path: self.path(index, "depth.png"),
                 reason: format!(
-                    "colour is {}x{} but its depth is {}x{}",
+                    "depth is {}x{}, expected {}x{} (the size of {})",
+                    depth.width,
+                    depth.height,
                     rgb.width(),
                     rgb.height(),
-                    depth.width,
-                    depth.height
+                    color_path.display()
                 ),
             });
         }

@@ -9,20 +9,34 @@ use crate::error::{DataError, Result};
 
 /// Opens and decodes an image file, with errors naming the file.
 fn decode(path: &Path) -> Result<DynamicImage> {
-    let reader = ImageReader::open(path)
-        .map_err(|source| DataError::Io {
-            path: path.to_owned(),
-            source,
-        })?
-        .with_guessed_format()
-        .map_err(|source| DataError::Io {
-            path: path.to_owned(),
-            source,
-        })?;
-    reader.decode().map_err(|e| DataError::Image {
+    let bytes = std::fs::read(path).map_err(|source| DataError::Io {
         path: path.to_owned(),
-        reason: e.to_string(),
+        source,
+    })?;
+    decode_bytes(&bytes).map_err(|reason| DataError::Image {
+        path: path.to_owned(),
+        reason,
     })
+}
+
+/// Decodes an encoded image (PNG or JPEG, told apart by the content). A JPEG must end its last
+/// scan with the end-of-image marker: the decoder fills a file that was cut short with grey
+/// instead of failing.
+fn decode_bytes(bytes: &[u8]) -> std::result::Result<DynamicImage, String> {
+    if bytes.starts_with(&[0xff, 0xd8]) {
+        let last_scan = bytes.windows(2).rposition(|w| w == [0xff, 0xda]);
+        let end = bytes.windows(2).rposition(|w| w == [0xff, 0xd9]);
+        if !matches!((last_scan, end), (Some(s), Some(e)) if e > s) {
+            return Err(
+                "the JPEG is cut short (no end-of-image marker after its last scan)".to_string(),
+            );
+        }
+    }
+    ImageReader::new(std::io::Cursor::new(bytes))
+        .with_guessed_format()
+        .map_err(|e| e.to_string())?
+        .decode()
+        .map_err(|e| e.to_string())
 }
 
 /// Reads a colour image (PNG or JPEG) as 8-bit RGB.
@@ -40,28 +54,43 @@ pub fn read_depth_png(
 ) -> Result<DepthMap> {
     let path = path.as_ref();
     let image = decode(path)?;
+    depth_from_image(image, decoding, expected_size).map_err(|reason| DataError::Format {
+        path: path.to_owned(),
+        reason,
+    })
+}
+
+/// Decodes the bytes of a 16-bit single-channel depth PNG, as [`read_depth_png`] does a file.
+pub fn parse_depth_png(
+    bytes: &[u8],
+    decoding: DepthDecoding,
+    expected_size: Option<(usize, usize)>,
+) -> std::result::Result<DepthMap, String> {
+    depth_from_image(decode_bytes(bytes)?, decoding, expected_size)
+}
+
+/// The depth map of a decoded image, which must be 16-bit single-channel.
+fn depth_from_image(
+    image: DynamicImage,
+    decoding: DepthDecoding,
+    expected_size: Option<(usize, usize)>,
+) -> std::result::Result<DepthMap, String> {
     let raw = match image {
         DynamicImage::ImageLuma16(raw) => raw,
         other => {
-            return Err(DataError::Format {
-                path: path.to_owned(),
-                reason: format!(
-                    "depth must be a 16-bit single-channel PNG, found {:?}",
-                    other.color()
-                ),
-            })
+            return Err(format!(
+                "depth must be a 16-bit single-channel PNG, found {:?}",
+                other.color()
+            ))
         }
     };
     let (width, height) = (raw.width() as usize, raw.height() as usize);
     if let Some((w, h)) = expected_size {
         if (w, h) != (width, height) {
-            return Err(DataError::Format {
-                path: path.to_owned(),
-                reason: format!("depth is {width}x{height}, expected {w}x{h}"),
-            });
+            return Err(format!("depth is {width}x{height}, expected {w}x{h}"));
         }
     }
-    Ok(DepthMap::from_u16(width, height, raw.as_raw(), decoding)?)
+    DepthMap::from_u16(width, height, raw.as_raw(), decoding).map_err(|e| e.to_string())
 }
 
 /// Reads a 4x4 pose text file (7-Scenes layout) into a rigid transform, re-orthonormalised.
@@ -199,5 +228,19 @@ mod tests {
                 "outputs must be readable by others, mode {mode:o}"
             );
         }
+    }
+
+    #[test]
+    fn parse_depth_png_decodes_bytes_like_the_file_reader() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("d.png");
+        write_depth16(&p, 5, 2, |x, y| 500 * (x + y) as u16);
+        let bytes = std::fs::read(&p).unwrap();
+        let from_bytes = parse_depth_png(&bytes, DepthDecoding::default(), Some((5, 2))).unwrap();
+        let from_file = read_depth_png(&p, DepthDecoding::default(), None).unwrap();
+        assert_eq!(from_bytes.depth_m, from_file.depth_m);
+        let msg = parse_depth_png(&bytes, DepthDecoding::default(), Some((4, 2))).unwrap_err();
+        assert!(msg.contains("5x2") && msg.contains("4x2"), "{msg}");
+        assert!(parse_depth_png(b"\x89PNG\r\n\x1a\n", DepthDecoding::default(), None).is_err());
     }
 }

@@ -68,24 +68,50 @@ pub struct MatrSample {
 pub fn read_metadata(path: impl AsRef<Path>) -> Result<Vec<MatrPair>> {
     let path = path.as_ref();
     let value = pickle::read_file(path)?;
-    let Value::List(entries) = value else {
-        return Err(DataError::Format {
+    pairs_from_value(&value).map_err(|error| match error {
+        MetadataError::NotAList(reason) => DataError::Format {
             path: path.to_owned(),
-            reason: format!(
-                "expected a list of dicts (2D3D-MATR metadata), found {}",
-                value.type_name()
-            ),
-        });
+            reason,
+        },
+        MetadataError::Entry { index, reason } => DataError::MetadataEntry {
+            path: path.to_owned(),
+            index,
+            reason,
+        },
+    })
+}
+
+/// Why a decoded pickle is not 2D3D-MATR metadata.
+#[derive(Debug, Clone, PartialEq)]
+pub enum MetadataError {
+    /// The value is not a list (the reason names what it is).
+    NotAList(String),
+    /// Entry `index` is malformed (the reason names the key at fault).
+    Entry { index: usize, reason: String },
+}
+
+/// Decodes metadata pickle bytes into its pairs (the in-memory half of [`read_metadata`]);
+/// a pickle error is `NotAList` with its byte offset in the reason.
+pub fn parse_metadata(bytes: &[u8]) -> std::result::Result<Vec<MatrPair>, MetadataError> {
+    let value = pickle::from_bytes(bytes).map_err(|(offset, reason)| {
+        MetadataError::NotAList(format!("pickle error at byte {offset}: {reason}"))
+    })?;
+    pairs_from_value(&value)
+}
+
+/// Interprets a decoded metadata pickle: a list of dicts with the [`METADATA_KEYS`].
+pub fn pairs_from_value(value: &Value) -> std::result::Result<Vec<MatrPair>, MetadataError> {
+    let Value::List(entries) = value else {
+        return Err(MetadataError::NotAList(format!(
+            "expected a list of dicts (2D3D-MATR metadata), found {}",
+            value.type_name()
+        )));
     };
     entries
         .iter()
         .enumerate()
         .map(|(index, entry)| {
-            parse_entry(entry).map_err(|reason| DataError::MetadataEntry {
-                path: path.to_owned(),
-                index,
-                reason,
-            })
+            parse_entry(entry).map_err(|reason| MetadataError::Entry { index, reason })
         })
         .collect()
 }
@@ -298,5 +324,26 @@ mod tests {
         pickle::write_file(&path, &Value::Dict(vec![])).unwrap();
         let msg = read_metadata(&path).unwrap_err().to_string();
         assert!(msg.contains("expected a list of dicts"), "{msg}");
+    }
+
+    #[test]
+    fn parse_metadata_reads_bytes_and_names_what_is_wrong() {
+        let pairs: Vec<MatrPair> = (0..2).map(pair).collect();
+        let bytes = pickle::to_bytes(&metadata_value(&pairs));
+        let back = parse_metadata(&bytes).unwrap();
+        assert_eq!(back.len(), 2);
+        assert_eq!(back[1].depth_file, pairs[1].depth_file);
+        assert!(matches!(
+            pairs_from_value(&Value::Int(3)),
+            Err(MetadataError::NotAList(r)) if r.contains("found int")
+        ));
+        assert!(matches!(
+            pairs_from_value(&Value::List(vec![Value::None])),
+            Err(MetadataError::Entry { index: 0, reason }) if reason.contains("found None")
+        ));
+        assert!(matches!(
+            parse_metadata(b"\x80\x02"),
+            Err(MetadataError::NotAList(r)) if r.contains("byte 2")
+        ));
     }
 }

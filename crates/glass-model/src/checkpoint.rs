@@ -59,16 +59,91 @@ fn ckpt_err(path: &Path, reason: impl Into<String>) -> ModelError {
     }
 }
 
-/// Reads a safetensors file. Floating tensors of any precision become f32.
+/// One tensor of a safetensors header: its dtype, shape and the range of its bytes in the
+/// data section.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TensorEntry {
+    pub name: String,
+    pub dtype: Dtype,
+    pub shape: Vec<usize>,
+    /// Byte range in the data section (after the header).
+    pub data: std::ops::Range<usize>,
+}
+
+/// The checked header of a safetensors file (no tensor made).
+#[derive(Debug, Clone)]
+pub struct TensorFileHeader {
+    /// The tensors, by name.
+    pub tensors: Vec<TensorEntry>,
+    /// The file's metadata (empty when none).
+    pub metadata: HashMap<String, String>,
+    /// The embedded config ([`CONFIG_KEY`]), when the file has one.
+    pub config: Option<MatrConfig>,
+}
+
+/// Parses and checks the header of safetensors bytes without making tensors: the header
+/// length, the JSON, every tensor's data offsets against its shape and dtype and against the
+/// bytes there are (all by `safetensors`), the dtypes [`read_tensor_file`] reads, dimensions
+/// that libtorch can take (`i64`), and the embedded config through
+/// [`MatrConfig::from_toml_str`]. The error says what is wrong.
+pub fn parse_tensor_file_header(bytes: &[u8]) -> std::result::Result<TensorFileHeader, String> {
+    let (_, meta) =
+        SafeTensors::read_metadata(bytes).map_err(|e| format!("not a safetensors file: {e}"))?;
+    let mut tensors: Vec<TensorEntry> = meta
+        .tensors()
+        .into_iter()
+        .map(|(name, info)| TensorEntry {
+            name,
+            dtype: info.dtype,
+            shape: info.shape.clone(),
+            data: info.data_offsets.0..info.data_offsets.1,
+        })
+        .collect();
+    tensors.sort_by(|a, b| a.name.cmp(&b.name));
+    for t in &tensors {
+        if !matches!(
+            t.dtype,
+            Dtype::F32 | Dtype::F64 | Dtype::F16 | Dtype::BF16 | Dtype::I64
+        ) {
+            return Err(format!(
+                "tensor {}: unsupported dtype {:?}",
+                t.name, t.dtype
+            ));
+        }
+        // A 0 among the dimensions lets the others be anything; libtorch takes i64 sizes.
+        if let Some(d) = t.shape.iter().find(|&&d| i64::try_from(d).is_err()) {
+            return Err(format!(
+                "tensor {}: dimension {d} of shape {:?} is too large",
+                t.name, t.shape
+            ));
+        }
+    }
+    let metadata = meta.metadata().clone().unwrap_or_default();
+    let config = match metadata.get(CONFIG_KEY) {
+        Some(text) => {
+            Some(MatrConfig::from_toml_str(text).map_err(|e| format!("embedded config: {e}"))?)
+        }
+        None => None,
+    };
+    Ok(TensorFileHeader {
+        tensors,
+        metadata,
+        config,
+    })
+}
+
+/// Reads a safetensors file. Floating tensors of any precision become f32. The header is
+/// checked first ([`parse_tensor_file_header`]), so a bad file fails before any tensor is made.
 pub fn read_tensor_file(path: &Path) -> Result<TensorFile> {
     let bytes = std::fs::read(path).map_err(|e| ckpt_err(path, e.to_string()))?;
-    let (_, meta) = SafeTensors::read_metadata(&bytes)
-        .map_err(|e| ckpt_err(path, format!("not a safetensors file: {e}")))?;
-    let metadata = meta.metadata().clone().unwrap_or_default();
+    let header = parse_tensor_file_header(&bytes).map_err(|reason| ckpt_err(path, reason))?;
     let st = SafeTensors::deserialize(&bytes).map_err(|e| ckpt_err(path, e.to_string()))?;
     let mut tensors = BTreeMap::new();
-    for (name, view) in st.tensors() {
-        let (kind, to_float) = match view.dtype() {
+    for entry in &header.tensors {
+        let view = st
+            .tensor(&entry.name)
+            .map_err(|e| ckpt_err(path, format!("tensor {}: {e}", entry.name)))?;
+        let (kind, to_float) = match entry.dtype {
             Dtype::F32 => (Kind::Float, false),
             Dtype::F64 => (Kind::Double, true),
             Dtype::F16 => (Kind::Half, true),
@@ -77,21 +152,26 @@ pub fn read_tensor_file(path: &Path) -> Result<TensorFile> {
             other => {
                 return Err(ckpt_err(
                     path,
-                    format!("tensor {name}: unsupported dtype {other:?}"),
+                    format!("tensor {}: unsupported dtype {other:?}", entry.name),
                 ))
             }
         };
-        let shape: Vec<i64> = view.shape().iter().map(|&d| d as i64).collect();
+        // parse_tensor_file_header checked that every dimension fits in an i64.
+        let shape: Vec<i64> = entry.shape.iter().map(|&d| d as i64).collect();
         let mut t = Tensor::f_from_data_size(view.data(), &shape, kind)?;
         if to_float {
             t = t.to_kind(Kind::Float);
         }
-        tensors.insert(name, t);
+        tensors.insert(entry.name.clone(), t);
     }
-    Ok(TensorFile { tensors, metadata })
+    Ok(TensorFile {
+        tensors,
+        metadata: header.metadata,
+    })
 }
 
-/// Writes named tensors with metadata as safetensors.
+/// Writes named tensors with metadata as safetensors, atomically (a temporary file renamed into
+/// place) and with a canonical header, so that equal tensors and metadata give equal bytes.
 pub fn write_tensor_file(
     path: &Path,
     tensors: &BTreeMap<String, Tensor>,
@@ -124,8 +204,33 @@ pub fn write_tensor_file(
                 .map_err(|e| ckpt_err(path, format!("tensor {name}: {e}")))
         })
         .collect::<Result<Vec<_>>>()?;
-    safetensors::serialize_to_file(views, Some(metadata), path)
-        .map_err(|e| ckpt_err(path, e.to_string()))
+    let bytes =
+        safetensors::serialize(views, Some(metadata)).map_err(|e| ckpt_err(path, e.to_string()))?;
+    let bytes = canonical_header(&bytes).map_err(|reason| ckpt_err(path, reason))?;
+    glass_data::io::write_atomic(path, &bytes).map_err(|e| ckpt_err(path, e.to_string()))
+}
+
+/// The bytes of a safetensors file with the keys of its JSON header sorted. The writer
+/// serialises the metadata from a `HashMap`, whose order changes from process to process; the
+/// run files of a resumed run must equal those of a straight one byte for byte.
+fn canonical_header(bytes: &[u8]) -> std::result::Result<Vec<u8>, String> {
+    let malformed = || "the safetensors writer produced a malformed header".to_string();
+    let n = bytes
+        .get(..8)
+        .and_then(|b| <[u8; 8]>::try_from(b).ok())
+        .map(|b| u64::from_le_bytes(b) as usize)
+        .ok_or_else(malformed)?;
+    let json = bytes.get(8..8 + n).ok_or_else(malformed)?;
+    // serde_json's map is a BTreeMap: serialising the value sorts every object's keys.
+    let header: serde_json::Value = serde_json::from_slice(json).map_err(|_| malformed())?;
+    let mut text = serde_json::to_vec(&header).map_err(|e| e.to_string())?;
+    while !text.len().is_multiple_of(8) {
+        text.push(b' ');
+    }
+    let mut out = (text.len() as u64).to_le_bytes().to_vec();
+    out.extend_from_slice(&text);
+    out.extend_from_slice(&bytes[8 + n..]);
+    Ok(out)
 }
 
 /// Copies `tensors` into the model's weights after checking that the names and shapes match
@@ -312,4 +417,61 @@ pub fn convert_reference_checkpoint(
         })?;
     save(&model, output)?;
     Ok(model.parameter_counts())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Safetensors bytes: the 8-byte header length, the JSON header, the data.
+    fn safetensors(header: &str, data: &[u8]) -> Vec<u8> {
+        let mut bytes = (header.len() as u64).to_le_bytes().to_vec();
+        bytes.extend_from_slice(header.as_bytes());
+        bytes.extend_from_slice(data);
+        bytes
+    }
+
+    #[test]
+    fn header_parses_names_shapes_offsets_and_the_embedded_config() {
+        let toml = MatrConfig::tiny().to_toml_string();
+        let header = serde_json::json!({
+            "__metadata__": {CONFIG_KEY: toml, FORMAT_KEY: FORMAT_MATR_V1},
+            "b": {"dtype": "I64", "shape": [1], "data_offsets": [8, 16]},
+            "a": {"dtype": "F32", "shape": [2], "data_offsets": [0, 8]},
+        })
+        .to_string();
+        let parsed = parse_tensor_file_header(&safetensors(&header, &[0; 16])).unwrap();
+        let names: Vec<&str> = parsed.tensors.iter().map(|t| t.name.as_str()).collect();
+        assert_eq!(names, ["a", "b"]);
+        assert_eq!(parsed.tensors[1].data, 8..16);
+        assert_eq!(parsed.config, Some(MatrConfig::tiny()));
+        assert_eq!(parsed.metadata[FORMAT_KEY], FORMAT_MATR_V1);
+    }
+
+    #[test]
+    fn dimension_beyond_i64_is_an_error_before_any_tensor() {
+        // A 0 lets the other dimension be u64::MAX (0 bytes): `d as i64` used to make it -1.
+        let header =
+            r#"{"t":{"dtype":"F32","shape":[0,18446744073709551615],"data_offsets":[0,0]}}"#;
+        let msg = parse_tensor_file_header(&safetensors(header, &[])).unwrap_err();
+        assert!(
+            msg.contains("tensor t") && msg.contains("too large"),
+            "{msg}"
+        );
+    }
+
+    #[test]
+    fn unsupported_dtype_bad_config_and_bad_offsets_are_named() {
+        let header = r#"{"t":{"dtype":"U8","shape":[2],"data_offsets":[0,2]}}"#;
+        let msg = parse_tensor_file_header(&safetensors(header, &[0; 2])).unwrap_err();
+        assert!(msg.contains("unsupported dtype U8"), "{msg}");
+        let header = r#"{"__metadata__":{"glass.config":"model = 3"}}"#;
+        let msg = parse_tensor_file_header(&safetensors(header, &[])).unwrap_err();
+        assert!(msg.contains("embedded config"), "{msg}");
+        let header = r#"{"t":{"dtype":"F32","shape":[4],"data_offsets":[0,8]}}"#;
+        let msg = parse_tensor_file_header(&safetensors(header, &[0; 8])).unwrap_err();
+        assert!(msg.contains("not a safetensors file"), "{msg}");
+        let msg = parse_tensor_file_header(&[0xff; 8]).unwrap_err();
+        assert!(msg.contains("not a safetensors file"), "{msg}");
+    }
 }

@@ -950,6 +950,13 @@ impl MatrConfig {
                 "needs at least one level",
             ));
         }
+        if p.num_levels > MAX_LEVELS {
+            return Err(config_err(
+                "model.patches.num_levels",
+                p.num_levels,
+                format!("must be at most {MAX_LEVELS}"),
+            ));
+        }
         // The backbone halves the image three times; the coarse grid is then halved per level.
         if p.image_height % 8 != 0 || p.image_width % 8 != 0 {
             return Err(config_err(
@@ -987,9 +994,19 @@ impl MatrConfig {
     }
 }
 
+/// The largest size (width, count, pixels) a config may give: far above any real network, and
+/// small enough that the products `validate` forms of two sizes cannot overflow.
+const MAX_SIZE: i64 = 1 << 24;
+
+/// Most patch levels (`2^(num_levels - 1)` must fit the coarse grid, an i64).
+const MAX_LEVELS: usize = 24;
+
 fn positive(field: &str, v: i64) -> Result<()> {
     if v <= 0 {
         return Err(config_err(field, v, "must be at least 1"));
+    }
+    if v > MAX_SIZE {
+        return Err(config_err(field, v, format!("must be at most {MAX_SIZE}")));
     }
     Ok(())
 }
@@ -997,6 +1014,24 @@ fn positive(field: &str, v: i64) -> Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn huge_sizes_are_errors_not_overflows() {
+        // init_dim = 2^62 used to overflow `init_dim * 4` ("attempt to multiply with overflow"),
+        // num_levels = 65 the shift `1 << (num_levels - 1)`.
+        let tiny = MatrConfig::tiny().to_toml_string();
+        let big = tiny.replacen("init_dim = 16", "init_dim = 4611686018427387904", 1);
+        assert_ne!(big, tiny);
+        let msg = MatrConfig::from_toml_str(&big).unwrap_err().to_string();
+        assert!(msg.contains("init_dim") && msg.contains("at most"), "{msg}");
+        let levels = tiny.replacen("num_levels = 3", "num_levels = 65", 1);
+        assert_ne!(levels, tiny);
+        let msg = MatrConfig::from_toml_str(&levels).unwrap_err().to_string();
+        assert!(
+            msg.contains("num_levels") && msg.contains("at most"),
+            "{msg}"
+        );
+    }
 
     #[test]
     fn presets_validate_and_round_trip_through_toml() {

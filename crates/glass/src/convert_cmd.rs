@@ -45,10 +45,10 @@ pub fn run(args: &ConvertArgs) -> Result<()> {
         config.model.point_backbone.neighbour_limits = Some(limits.clone());
         config.validate().map_err(|e| BadInput(e.to_string()))?;
     }
-    if !args.input.is_file() {
-        return Err(BadInput(format!("{}: no such file", args.input.display())).into());
-    }
+    crate::require_file("--input", &args.input)?;
     let python = args.python.clone().unwrap_or_else(torch_python);
+    // The checkpoint is written atomically (checkpoint::write_tensor_file): a failed or
+    // interrupted conversion leaves no half-written file.
     let counts = convert_reference_checkpoint(
         &args.input,
         &config,

@@ -55,9 +55,7 @@ pub struct RegisterDemoReport {
 /// Runs the learned demo into `out` with `weights`.
 pub fn run(weights: &Path, out: &Path, seed: u64, quiet: bool) -> Result<RegisterDemoReport> {
     let start = Instant::now();
-    if !weights.is_file() {
-        return Err(BadInput(format!("--weights {}: no such file", weights.display())).into());
-    }
+    crate::require_file("--weights", weights)?;
     tch::set_num_threads(1);
     let model = checkpoint::load(weights, Device::Cpu).map_err(|e| BadInput(e.to_string()))?;
     let work = tempfile::tempdir().context("a temporary folder for the demo scene")?;

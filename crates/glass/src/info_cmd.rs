@@ -44,7 +44,10 @@ fn thousands(n: i64) -> String {
 pub fn run(args: &InfoArgs) -> Result<()> {
     let (model, source) = match &args.weights {
         Some(path) => (
-            checkpoint::load(path, Device::Cpu).map_err(|e| BadInput(e.to_string()))?,
+            {
+                crate::require_file("--weights", path)?;
+                checkpoint::load(path, Device::Cpu).map_err(|e| BadInput(e.to_string()))?
+            },
             path.display().to_string(),
         ),
         None => {

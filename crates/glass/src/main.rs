@@ -98,6 +98,38 @@ pub(crate) fn parse_device(name: &str) -> anyhow::Result<tch::Device> {
     Ok(device)
 }
 
+/// `path`, given as `flag`, must be an existing file: bad input naming both otherwise.
+pub(crate) fn require_file(flag: &str, path: &std::path::Path) -> anyhow::Result<()> {
+    if path.is_file() {
+        return Ok(());
+    }
+    let what = if path.is_dir() {
+        "a folder, not a file"
+    } else {
+        "no such file"
+    };
+    Err(BadInput(format!("{flag} {}: {what}", path.display())).into())
+}
+
+/// `path`, given as `flag`, must be an existing folder: bad input naming both otherwise.
+pub(crate) fn require_dir(flag: &str, path: &std::path::Path) -> anyhow::Result<()> {
+    if path.is_dir() {
+        return Ok(());
+    }
+    let what = if path.exists() {
+        "a file, not a folder"
+    } else {
+        "no such folder"
+    };
+    Err(BadInput(format!("{flag} {}: {what}", path.display())).into())
+}
+
+/// Reads a colour image given as `flag` (bad input naming it when it does not decode).
+pub(crate) fn read_image(flag: &str, path: &std::path::Path) -> anyhow::Result<image::RgbImage> {
+    require_file(flag, path)?;
+    glass_data::io::read_rgb(path).map_err(|e| BadInput(format!("{flag} {e}")).into())
+}
+
 /// An error that is the user's input's fault (exit code 2) rather than a failure (exit code 1).
 #[derive(Debug, thiserror::Error)]
 #[error("{0}")]
@@ -127,7 +159,7 @@ fn main() -> ExitCode {
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(err) => {
-            eprintln!("error: {err:#}");
+            eprintln!("error: {}", one_line(&chain_text(&err)));
             if is_bad_input(&err) {
                 ExitCode::from(2)
             } else {
@@ -135,6 +167,34 @@ fn main() -> ExitCode {
             }
         }
     }
+}
+
+/// The causes of an error joined with ": " (as `{:#}`), leaving out a cause whose text the
+/// message already holds (an I/O error that its wrapper quotes).
+fn chain_text(err: &anyhow::Error) -> String {
+    let mut text = String::new();
+    for cause in err.chain() {
+        let part = cause.to_string();
+        if text.contains(&part) {
+            continue;
+        }
+        if !text.is_empty() {
+            text.push_str(": ");
+        }
+        text.push_str(&part);
+    }
+    text
+}
+
+/// An error message on one line: multi-line messages of libraries (a TOML parser's source
+/// excerpt) have their lines trimmed and joined.
+fn one_line(message: &str) -> String {
+    message
+        .lines()
+        .map(|l| l.trim().trim_start_matches('|').trim())
+        .filter(|l| !l.is_empty() && !l.chars().all(|c| c == '^' || c == ' '))
+        .collect::<Vec<_>>()
+        .join(" ")
 }
 
 /// Bad input: an explicit [`BadInput`], or a typed input error of the libraries.

@@ -118,6 +118,10 @@ fn progress_bar() -> ProgressBar {
 }
 
 pub fn run(args: &PrepareArgs) -> Result<()> {
+    // A missing folder is the dataset reader's to explain (which layout it expects).
+    if args.raw.exists() {
+        crate::require_dir("--raw", &args.raw)?;
+    }
     let config = args.config()?;
     let bar = progress_bar();
     let on_progress = |event: Progress<'_>| match event {

@@ -59,12 +59,7 @@ fn bad(message: String) -> anyhow::Error {
 }
 
 pub fn run(args: &PseudoDepthArgs) -> Result<()> {
-    if !args.data.is_dir() {
-        return Err(bad(format!(
-            "--data {}: no such folder",
-            args.data.display()
-        )));
-    }
+    crate::require_dir("--data", &args.data)?;
     let (data_abs, out_abs) = (resolved(&args.data)?, resolved(&args.out)?);
     if out_abs.starts_with(&data_abs) {
         return Err(bad(format!(
@@ -73,12 +68,7 @@ pub fn run(args: &PseudoDepthArgs) -> Result<()> {
             args.data.display()
         )));
     }
-    if !args.weights.is_file() {
-        return Err(bad(format!(
-            "--weights {}: no such file",
-            args.weights.display()
-        )));
-    }
+    crate::require_file("--weights", &args.weights)?;
     let config_path = args
         .hf_config
         .clone()

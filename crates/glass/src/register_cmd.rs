@@ -7,7 +7,7 @@ use std::time::Instant;
 
 use anyhow::Result;
 use glass_data::formats::read_cloud;
-use glass_data::io::{read_rgb, write_png_rgb};
+use glass_data::io::write_png_rgb;
 use glass_geometry::voxel::{voxel_downsample, CellOrder, GridAnchor};
 use glass_geometry::{Intrinsics, Pixel};
 use glass_model::checkpoint;
@@ -94,14 +94,12 @@ pub fn run(args: &RegisterArgs) -> Result<()> {
         ("--intrinsics", &args.intrinsics),
         ("--weights", &args.weights),
     ] {
-        if !path.is_file() {
-            return Err(bad(flag, path, "no such file"));
-        }
+        crate::require_file(flag, path)?;
     }
     let model = checkpoint::load(&args.weights, Device::Cpu)
         .map_err(|e| BadInput(format!("--weights: {e}")))?;
     let config = model.config().clone();
-    let image = read_rgb(&args.image).map_err(|e| BadInput(e.to_string()))?;
+    let image = crate::read_image("--image", &args.image)?;
     let k = Intrinsics::read(&args.intrinsics).map_err(|e| BadInput(e.to_string()))?;
     check_intrinsics_fit(&k, image.width(), image.height(), &args.intrinsics)?;
     let raw_cloud = read_cloud(&args.cloud).map_err(|e| BadInput(e.to_string()))?;
@@ -134,7 +132,6 @@ pub fn run(args: &RegisterArgs) -> Result<()> {
     let pnp = pnp_options(args.opencv_pnp, args.seed);
     let registration = register(&model, &input, &net_k, &pnp)?;
     let c = &registration.correspondences;
-    std::fs::create_dir_all(&args.out).map_err(|e| bad("--out", &args.out, e))?;
     let matches: Vec<(Pixel, [f32; 3])> = c
         .pixels
         .iter()
@@ -151,6 +148,7 @@ pub fn run(args: &RegisterArgs) -> Result<()> {
             );
         }
     };
+    std::fs::create_dir_all(&args.out).map_err(|e| bad("--out", &args.out, e))?;
     let colours: Vec<Rgb<u8>> = pose
         .inlier_mask
         .iter()

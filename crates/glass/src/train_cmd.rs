@@ -123,20 +123,99 @@ fn bad(message: impl Into<String>) -> anyhow::Error {
     anyhow::Error::new(BadInput(message.into()))
 }
 
-/// Writes `bytes` to `dir/name` through a temporary file and a rename.
-fn write_file_atomic(
+/// Name of the checkpoint of a finished epoch before the state that commits it is in place.
+fn pending_last() -> String {
+    format!(".{LAST}.new")
+}
+
+/// FNV-1a (64 bit) of a file's bytes, as hex: the state names the checkpoint it belongs to.
+fn digest(bytes: &[u8]) -> String {
+    let h = bytes.iter().fold(0xcbf2_9ce4_8422_2325u64, |h, &b| {
+        (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3)
+    });
+    format!("{h:016x}")
+}
+
+/// Writes a safetensors file through `write` (checkpoint writes are atomic, with a canonical
+/// header) as `dir/name`; returns the digest of its bytes.
+fn write_safetensors(
     dir: &Path,
     name: &str,
     write: impl FnOnce(&Path) -> Result<()>,
-) -> Result<()> {
-    let tmp = dir.join(format!(".{name}.tmp"));
-    write(&tmp)?;
-    std::fs::rename(&tmp, dir.join(name))
-        .with_context(|| format!("renaming {} into place", tmp.display()))
+) -> Result<String> {
+    let path = dir.join(name);
+    write(&path)?;
+    let bytes = std::fs::read(&path).with_context(|| format!("reading {}", path.display()))?;
+    Ok(digest(&bytes))
+}
+
+/// Finishes the commit of an epoch that a crash interrupted: the state names the digest of
+/// its checkpoint; when `last.safetensors` is not it, the pending checkpoint written before
+/// the state is (it is renamed into place). Scratch files of the crash are removed.
+fn finish_commit(out: &Path, meta: &std::collections::HashMap<String, String>) -> Result<()> {
+    if let Some(want) = meta.get("last.digest") {
+        let last = out.join(LAST);
+        let have = std::fs::read(&last).map(|b| digest(&b)).unwrap_or_default();
+        if &have != want {
+            let pending = out.join(pending_last());
+            let pending_digest = std::fs::read(&pending).map(|b| digest(&b)).ok();
+            if pending_digest.as_ref() != Some(want) {
+                return Err(bad(format!(
+                    "{}: not the checkpoint that {} was saved with (the files are from \
+                     different runs); start afresh with --force",
+                    last.display(),
+                    out.join(STATE).display()
+                )));
+            }
+            std::fs::rename(&pending, &last)
+                .with_context(|| format!("renaming {} into place", pending.display()))?;
+        }
+    }
+    remove_scratch(out)
+}
+
+/// A file that an interrupted save leaves: see [`remove_scratch`].
+fn is_scratch(name: &str) -> bool {
+    name.starts_with(".tmp")
+        || (name.starts_with('.') && name.ends_with(".tmp"))
+        || name == pending_last()
+}
+
+/// Removes what an interrupted save leaves: `.NAME.tmp` scratch files, the temporary files of
+/// atomic writes (`.tmp*`), and a pending checkpoint that no state names.
+fn remove_scratch(out: &Path) -> Result<()> {
+    let entries = std::fs::read_dir(out).with_context(|| format!("reading {}", out.display()))?;
+    for entry in entries {
+        let entry = entry.with_context(|| format!("reading {}", out.display()))?;
+        let name = entry.file_name().to_string_lossy().into_owned();
+        if is_scratch(&name) && entry.path().is_file() {
+            std::fs::remove_file(entry.path())
+                .with_context(|| format!("removing {}", entry.path().display()))?;
+        }
+    }
+    Ok(())
+}
+
+/// log.csv and loss.png of `rows`.
+fn write_log(out: &Path, rows: &[LogRow]) -> Result<()> {
+    let mut log = String::from(LOG_HEADER);
+    log.push('\n');
+    for r in rows {
+        log.push_str(&r.to_csv());
+        log.push('\n');
+    }
+    glass_data::io::write_atomic(out.join(LOG), log.as_bytes())?;
+    if let Some(img) = plot_losses(rows) {
+        glass_data::io::write_png_rgb(out.join(PLOT), &img)?;
+    }
+    Ok(())
 }
 
 /// The run state read back for --resume.
 struct Resumed {
+    /// The log row of the last finished epoch (seconds 0), kept in the state in case the
+    /// crash came before log.csv was written.
+    last_row: Option<LogRow>,
     epochs_done: usize,
     step: u64,
     seed: u64,
@@ -157,7 +236,13 @@ fn read_state(out: &Path, device: Device) -> Result<Resumed> {
             path.display()
         );
     }
+    finish_commit(out, &meta)?;
+    let last_row = match meta.get("log.row") {
+        Some(line) => Some(LogRow::parse(line).with_context(|| format!("{}", path.display()))?),
+        None => None,
+    };
     Ok(Resumed {
+        last_row,
         epochs_done: get("epoch")? as usize,
         step: get("step")?,
         seed: get("seed")?,
@@ -173,7 +258,7 @@ fn clear_run_files(out: &Path) -> Result<()> {
             std::fs::remove_file(&p).with_context(|| format!("removing {}", p.display()))?;
         }
     }
-    Ok(())
+    remove_scratch(out)
 }
 
 fn progress_bar(len: u64, epoch: usize, epochs: usize) -> ProgressBar {
@@ -232,11 +317,11 @@ pub fn run(args: &TrainArgs) -> Result<()> {
     let device = crate::parse_device(&args.device)?;
 
     // The run folder.
+    // Scratch files of a run killed before its first epoch was saved do not count.
     let in_use = out.is_dir()
         && std::fs::read_dir(out)
             .with_context(|| format!("reading {}", out.display()))?
-            .next()
-            .is_some();
+            .any(|e| e.is_ok_and(|e| !is_scratch(&e.file_name().to_string_lossy())));
     if out.exists() && !out.is_dir() {
         return Err(bad(format!("--out {}: not a folder", out.display())));
     }
@@ -249,7 +334,10 @@ pub fn run(args: &TrainArgs) -> Result<()> {
             out.display()
         )));
     }
-    if args.resume && !(out.join(STATE).is_file() && out.join(LAST).is_file()) {
+    if args.resume
+        && !(out.join(STATE).is_file()
+            && (out.join(LAST).is_file() || out.join(pending_last()).is_file()))
+    {
         return Err(bad(format!(
             "--resume: {} holds no finished epoch ({STATE} and {LAST}); start without --resume",
             out.display()
@@ -288,6 +376,7 @@ pub fn run(args: &TrainArgs) -> Result<()> {
     }
 
     let mut model;
+    let mut last_row = None;
     let (mut adam, epochs_done, mut step, seed) = if args.resume {
         let r = read_state(out, device)?;
         if let Some(seed) = args.seed {
@@ -319,17 +408,30 @@ pub fn run(args: &TrainArgs) -> Result<()> {
         r.adam.check_against(&trainable(&model))?;
         let mut adam = r.adam;
         adam.weight_decay = args.weight_decay;
+        last_row = r.last_row;
         (adam, r.epochs_done, r.step, r.seed)
     } else {
         if in_use {
             clear_run_files(out)?;
+        } else if out.is_dir() {
+            remove_scratch(out)?;
         }
-        std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
-        glass_data::io::write_atomic(out.join(CONFIG), config.to_toml_string().as_bytes())?;
         let seed = args.seed.unwrap_or(DEFAULT_SEED);
         model = Matr::new(&config, device, seed)?;
         (Adam::new(args.lr, args.weight_decay), 0, 0, seed)
     };
+    // Rows of epochs that a crash left behind the state are dropped; the state's own row is
+    // restored when the crash came before log.csv was written.
+    let mut rows: Vec<LogRow> = read_log(&out.join(LOG))?
+        .into_iter()
+        .filter(|r| r.epoch <= epochs_done)
+        .collect();
+    if let Some(row) = last_row {
+        if !rows.iter().any(|r| r.epoch == row.epoch) {
+            rows.push(row);
+            write_log(out, &rows)?;
+        }
+    }
     if epochs_done >= args.epochs {
         println!(
             "{}: {epochs_done} epochs already done (--epochs {})",
@@ -338,11 +440,6 @@ pub fn run(args: &TrainArgs) -> Result<()> {
         );
         return Ok(());
     }
-    // Rows of epochs that a crash left behind the state are dropped.
-    let mut rows: Vec<LogRow> = read_log(&out.join(LOG))?
-        .into_iter()
-        .filter(|r| r.epoch <= epochs_done)
-        .collect();
 
     let sample_opts = SampleOptions {
         augment: !args.no_augment,
@@ -420,27 +517,35 @@ pub fn run(args: &TrainArgs) -> Result<()> {
             seconds: start.elapsed().as_secs_f64(),
         };
 
-        // The run files, each atomically; the state last, so that a state always has its
-        // checkpoint.
-        write_file_atomic(out, LAST, |p| Ok(checkpoint::save(&model, p)?))?;
+        // The run files, each atomically, committed by the state: the checkpoint is written
+        // under a pending name first, then the state (naming the checkpoint's digest and
+        // holding the log row), then the checkpoint is renamed into place and the log written.
+        // A crash at any point leaves a state whose checkpoint is in place or pending
+        // ([`finish_commit`] on --resume).
+        std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+        glass_data::io::write_atomic(out.join(CONFIG), config.to_toml_string().as_bytes())?;
+        let last_digest =
+            write_safetensors(out, &pending_last(), |p| Ok(checkpoint::save(&model, p)?))?;
         let meta = BTreeMap::from([
             ("glass.train".to_string(), STATE_FORMAT.to_string()),
             ("epoch".to_string(), (epoch + 1).to_string()),
             ("step".to_string(), step.to_string()),
             ("seed".to_string(), seed.to_string()),
+            ("last.digest".to_string(), last_digest),
+            (
+                "log.row".to_string(),
+                LogRow {
+                    seconds: 0.0,
+                    ..row.clone()
+                }
+                .to_csv(),
+            ),
         ]);
-        write_file_atomic(out, STATE, |p| adam.save(p, &meta))?;
+        write_safetensors(out, STATE, |p| adam.save(p, &meta))?;
+        std::fs::rename(out.join(pending_last()), out.join(LAST))
+            .with_context(|| format!("renaming {} into place", pending_last()))?;
         rows.push(row.clone());
-        let mut log = String::from(LOG_HEADER);
-        log.push('\n');
-        for r in &rows {
-            log.push_str(&r.to_csv());
-            log.push('\n');
-        }
-        glass_data::io::write_atomic(out.join(LOG), log.as_bytes())?;
-        if let Some(img) = plot_losses(&rows) {
-            glass_data::io::write_png_rgb(out.join(PLOT), &img)?;
-        }
+        write_log(out, &rows)?;
         let t = &row.train;
         println!(
             "epoch {}/{}: loss {:.5} (coarse {:.5}, fine {:.5}, normal {:.5}, consistency \

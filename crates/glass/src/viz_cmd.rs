@@ -73,7 +73,10 @@ pub fn run(args: &VizArgs) -> Result<()> {
 fn run_gt(args: &GtArgs) -> Result<()> {
     let start = Instant::now();
     let frames_dir = match &args.frames {
-        Some(dir) => dir.clone(),
+        Some(dir) => {
+            crate::require_dir("--frames", dir)?;
+            dir.clone()
+        }
         None => crate::demo::default_frames_dir()?,
     };
     let (first, last) = (args.fragment[0], args.fragment[1]);
@@ -111,6 +114,32 @@ fn run_gt(args: &GtArgs) -> Result<()> {
 
     let query = folder.read_frame(args.query)?;
     let cloud_to_image = query.camera_to_world.inverse() * first_to_world;
+    let k = &folder.intrinsics;
+    let (w, h) = (query.rgb.width(), query.rgb.height());
+    if !(k.cx > 0.0 && k.cx < f64::from(w) && k.cy > 0.0 && k.cy < f64::from(h)) {
+        return Err(BadInput(format!(
+            "{}: the principal point ({}, {}) lies outside the {w}x{h} images",
+            frames_dir.join("camera-intrinsics.txt").display(),
+            k.cx,
+            k.cy
+        ))
+        .into());
+    }
+    if cloud_to_image
+        .apply_points(&points)
+        .iter()
+        .all(|p| p[2] <= 0.0 || p[2].is_nan())
+    {
+        return Err(BadInput(format!(
+            "{}: the fragment (frames {first}-{last}) lies entirely behind the camera of frame \
+             {}; check the poses",
+            frames_dir
+                .join(format!("frame-{:06}.pose.txt", args.query))
+                .display(),
+            args.query
+        ))
+        .into());
+    }
     let t = Instant::now();
     let truth = gt::compute(
         &query.depth,

@@ -104,13 +104,7 @@ fn scatter(points: &[[f64; 2]], split: usize, size: u32) -> RgbImage {
 }
 
 pub fn run(args: &FeatureArgs) -> Result<()> {
-    if !args.weights.is_file() {
-        return Err(BadInput(format!(
-            "--weights {}: no such file",
-            args.weights.display()
-        ))
-        .into());
-    }
+    crate::require_file("--weights", &args.weights)?;
     let model =
         checkpoint::load(&args.weights, Device::Cpu).map_err(|e| BadInput(e.to_string()))?;
     let bench = MatrBenchmark::open(&args.data).map_err(|e| BadInput(e.to_string()))?;

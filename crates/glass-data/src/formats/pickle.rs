@@ -110,6 +110,9 @@ pub fn from_bytes(bytes: &[u8]) -> std::result::Result<Value, (usize, String)> {
         stack: Vec::new(),
         marks: Vec::new(),
         memo: HashMap::new(),
+        budget: std::cell::Cell::new(
+            BUDGET_BASE.saturating_add(bytes.len().saturating_mul(BUDGET_PER_BYTE)),
+        ),
     };
     vm.run()
 }
@@ -203,12 +206,12 @@ impl DType {
 
     /// Decodes `count` items from raw bytes to f64.
     fn decode(&self, raw: &[u8], count: usize) -> std::result::Result<Vec<f64>, String> {
-        if raw.len() != count * self.size {
+        if count.checked_mul(self.size) != Some(raw.len()) {
             return Err(format!(
-                "array data holds {} bytes, its shape and dtype {} need {}",
+                "array data holds {} bytes, its shape and dtype {} need {count} items of {} bytes",
                 raw.len(),
                 self.name(),
-                count * self.size
+                self.size
             ));
         }
         Ok(raw
@@ -240,6 +243,13 @@ impl DType {
 const MAX_DIMS: usize = 32;
 /// Deepest nesting converted to a [`Value`] (also stops self-referencing containers).
 const MAX_NESTING: usize = 256;
+/// The conversion budget of a pickle, in values (one per object, per array item and per 8
+/// bytes of str / bytes) made: this much plus [`BUDGET_PER_BYTE`] per input byte. Plain data
+/// needs about one value per input byte; the memo can share one object many times over (a
+/// list holding the same list twice, 30 levels deep, is 2^30 values from 100 bytes), which
+/// this bound turns into an error instead of an exponential time and memory bomb.
+const BUDGET_BASE: usize = 1 << 20;
+const BUDGET_PER_BYTE: usize = 16;
 
 /// An object of the machine. Containers refer to other objects by arena index, so that a
 /// memoised object that is later filled (APPENDS, SETITEMS, BUILD) is the same object
@@ -267,6 +277,8 @@ struct Machine<'a> {
     stack: Vec<usize>,
     marks: Vec<usize>,
     memo: HashMap<u64, usize>,
+    /// What is left of the conversion budget (see [`BUDGET_BASE`]).
+    budget: std::cell::Cell<usize>,
 }
 
 type Step<T> = std::result::Result<T, String>;
@@ -296,6 +308,18 @@ impl<'a> Machine<'a> {
                 "nesting deeper than {MAX_NESTING} (or a container that holds itself)"
             ));
         }
+        let cost = match &self.arena[index] {
+            Obj::Leaf(Value::Str(s)) => 1 + s.len() / 8,
+            Obj::Leaf(Value::Bytes(b)) => 1 + b.len() / 8,
+            Obj::Array(Some(array)) => 1 + array.data.len(),
+            _ => 1,
+        };
+        let left = self.budget.get().checked_sub(cost).ok_or_else(|| {
+            "the pickle expands to far more values than its size (objects shared through the \
+             memo over and over)"
+                .to_owned()
+        })?;
+        self.budget.set(left);
         let all = |items: &[usize]| -> Step<Vec<Value>> {
             items.iter().map(|&i| self.to_value(i, depth + 1)).collect()
         };
@@ -357,8 +381,8 @@ impl<'a> Machine<'a> {
         usize::try_from(self.u64()?).map_err(|_| "length does not fit in memory".to_owned())
     }
 
-    /// A text line (protocol 0 arguments), without its '\n'.
-    fn line(&mut self) -> Step<&'a str> {
+    /// A line of bytes (protocol 0 arguments), without its '\n' (or "\r\n").
+    fn line_bytes(&mut self) -> Step<&'a [u8]> {
         let rest = &self.input[self.pos..];
         let n = rest
             .iter()
@@ -366,7 +390,12 @@ impl<'a> Machine<'a> {
             .ok_or("the file is truncated inside a text argument")?;
         self.pos += n + 1;
         let line = &rest[..n];
-        let line = line.strip_suffix(b"\r").unwrap_or(line);
+        Ok(line.strip_suffix(b"\r").unwrap_or(line))
+    }
+
+    /// A text line (protocol 0 arguments), without its '\n'.
+    fn line(&mut self) -> Step<&'a str> {
+        let line = self.line_bytes()?;
         std::str::from_utf8(line).map_err(|_| "a text argument is not UTF-8".to_owned())
     }
 
@@ -520,7 +549,7 @@ impl<'a> Machine<'a> {
                 self.push(v);
             }
             b'V' => {
-                let t = self.line()?.to_owned();
+                let t = raw_unicode_escape(self.line_bytes()?)?;
                 self.push(Value::Str(t));
             }
             b'X' => {
@@ -718,12 +747,12 @@ impl<'a> Machine<'a> {
         // Keys compare by value (str, int ...), as a dict of plain data does in Python.
         let keys: Vec<Value> = items
             .iter()
-            .map(|&(k, _)| self.to_value(k, 0))
+            .map(|&(k, _)| self.key_value(k))
             .collect::<Step<_>>()?;
         let existing: Vec<Value> = match &self.arena[top] {
             Obj::Dict(dict) => dict
                 .iter()
-                .map(|&(k, _)| self.to_value(k, 0))
+                .map(|&(k, _)| self.key_value(k))
                 .collect::<Step<_>>()?,
             other => return Err(format!("SETITEM(S) onto {}", obj_name(other))),
         };
@@ -742,6 +771,15 @@ impl<'a> Machine<'a> {
             }
         }
         Ok(())
+    }
+
+    /// A dict key as a value: leaves (str, int ...) directly, containers through
+    /// [`Self::to_value`] and its budget.
+    fn key_value(&self, index: usize) -> Step<Value> {
+        match &self.arena[index] {
+            Obj::Leaf(v) => Ok(v.clone()),
+            _ => self.to_value(index, 0),
+        }
     }
 
     fn leaf(&self, index: usize) -> Option<&Value> {
@@ -879,6 +917,42 @@ impl<'a> Machine<'a> {
     }
 }
 
+/// Decodes Python's `raw-unicode-escape` (the UNICODE opcode of protocol 0): bytes are Latin-1
+/// characters, except `\uXXXX` and `\UXXXXXXXX` after an odd number of backslashes.
+fn raw_unicode_escape(bytes: &[u8]) -> Step<String> {
+    let mut out = String::with_capacity(bytes.len());
+    let mut i = 0;
+    let mut backslashes = 0usize;
+    while i < bytes.len() {
+        let b = bytes[i];
+        let digits = match b {
+            b'u' if backslashes % 2 == 1 => 4,
+            b'U' if backslashes % 2 == 1 => 8,
+            _ => 0,
+        };
+        if digits == 0 {
+            backslashes = if b == b'\\' { backslashes + 1 } else { 0 };
+            out.push(char::from(b));
+            i += 1;
+            continue;
+        }
+        let hex = bytes
+            .get(i + 1..i + 1 + digits)
+            .and_then(|h| std::str::from_utf8(h).ok())
+            .filter(|h| h.bytes().all(|c| c.is_ascii_hexdigit()))
+            .ok_or("a \\u escape of a UNICODE argument is truncated or not hex")?;
+        let code = u32::from_str_radix(hex, 16).map_err(|e| e.to_string())?;
+        let c = char::from_u32(code)
+            .ok_or_else(|| format!("\\u escape {code:#x} is not a Unicode character"))?;
+        // The escape's backslash was pushed as a character: it belongs to the escape.
+        out.pop();
+        out.push(c);
+        backslashes = 0;
+        i += 1 + digits;
+    }
+    Ok(out)
+}
+
 fn obj_name(obj: &Obj) -> String {
     match obj {
         Obj::Leaf(v) => v.type_name(),
@@ -909,7 +983,8 @@ fn element_count(shape: &[usize]) -> Step<usize> {
 fn make_array(shape: Vec<usize>, dtype: &DType, raw: &[u8], fortran: bool) -> Step<NdArray> {
     let count = element_count(&shape)?;
     let mut data = dtype.decode(raw, count)?;
-    if fortran && shape.len() > 1 {
+    // Empty data needs no reordering (and its strides, with a 0 among huge dims, may overflow).
+    if fortran && shape.len() > 1 && !data.is_empty() {
         data = fortran_to_c(&data, &shape);
     }
     Ok(NdArray {
@@ -1073,4 +1148,82 @@ fn write_array(out: &mut Vec<u8>, array: &NdArray) {
     let data: Vec<u8> = array.data.iter().flat_map(|x| x.to_le_bytes()).collect();
     write_value(out, &Value::Bytes(data));
     out.extend_from_slice(b"tb");
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// `numpy.core.numeric._frombuffer(b'', dtype('<f8'), shape, order)` as protocol-2 opcodes,
+    /// with the shape given as its (already encoded) dimension opcodes.
+    fn frombuffer_with_shape(dims: &[u8], order: &str) -> Vec<u8> {
+        let mut p = b"\x80\x02cnumpy.core.numeric\n_frombuffer\n(C\x00".to_vec();
+        p.extend_from_slice(b"cnumpy\ndtype\nX\x03\x00\x00\x00<f8\x85R");
+        p.push(b'(');
+        p.extend_from_slice(dims);
+        p.push(b't');
+        p.extend_from_slice(b"X\x01\x00\x00\x00");
+        p.extend_from_slice(order.as_bytes());
+        p.extend_from_slice(b"tR.");
+        p
+    }
+
+    /// A LONG1 opcode of 8 bytes.
+    fn long8(v: u64) -> Vec<u8> {
+        let mut b = vec![0x8a, 8];
+        b.extend_from_slice(&v.to_le_bytes());
+        b
+    }
+
+    #[test]
+    fn shared_memo_objects_cannot_expand_exponentially() {
+        // Each level is a list holding the previous level twice (through the memo): 40 levels
+        // are 2^40 values from 290 bytes. The conversion used to run out of time and memory.
+        let mut p = b"\x80\x02]q\x00".to_vec();
+        for level in 0..40u8 {
+            p.extend_from_slice(&[b'(', b'h', level, b'h', level, b'l', b'q', level + 1]);
+        }
+        p.push(b'.');
+        let (_, msg) = from_bytes(&p).unwrap_err();
+        assert!(msg.contains("expands"), "{msg}");
+        // Sharing within the budget still reads.
+        let mut p = b"\x80\x02]q\x00".to_vec();
+        for level in 0..4u8 {
+            p.extend_from_slice(&[b'(', b'h', level, b'h', level, b'l', b'q', level + 1]);
+        }
+        p.push(b'.');
+        assert!(matches!(from_bytes(&p), Ok(Value::List(l)) if l.len() == 2));
+    }
+
+    #[test]
+    fn item_count_times_item_size_overflow_is_an_error() {
+        // 2^62 float64 items: `count * size` used to overflow.
+        let p = frombuffer_with_shape(&long8(1 << 62), "C");
+        let (_, msg) = from_bytes(&p).unwrap_err();
+        assert!(msg.contains("array data holds 0 bytes"), "{msg}");
+    }
+
+    #[test]
+    fn fortran_array_with_a_zero_and_huge_dimensions_is_empty() {
+        // (0, 2^40, 2^40) in Fortran order: the C strides used to overflow.
+        let mut dims = b"K\x00".to_vec();
+        dims.extend(long8(1 << 40));
+        dims.extend(long8(1 << 40));
+        let p = frombuffer_with_shape(&dims, "F");
+        let Value::Array(a) = from_bytes(&p).unwrap() else {
+            panic!("not an array");
+        };
+        assert_eq!(a.shape, vec![0, 1 << 40, 1 << 40]);
+        assert!(a.data.is_empty());
+    }
+
+    #[test]
+    fn protocol_0_unicode_is_raw_unicode_escape() {
+        // Python writes UNICODE as raw-unicode-escape: Latin-1 bytes and \uXXXX escapes (the
+        // protocol-0 form of numpy array bytes); it used to be refused as "not UTF-8".
+        let v = from_bytes(b"Vcaf\xe9 \\u20ac \\U0001f600 \\u005c\n.").unwrap();
+        assert_eq!(v, Value::Str("caf\u{e9} \u{20ac} \u{1f600} \\".into()));
+        assert!(from_bytes(b"V\\u12\n.").is_err());
+        assert!(from_bytes(b"V\\ud800\n.").is_err());
+    }
 }

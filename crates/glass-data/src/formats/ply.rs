@@ -251,7 +251,8 @@ fn read_ascii_body(
     let mut points = Vec::new();
     for (e, element) in header.elements.iter().enumerate() {
         if e == vertex_index {
-            points.reserve(element.count);
+            // Every row is at least one line: never reserve more rows than the body has bytes.
+            points.reserve(element.count.min(body.len()));
         }
         for row in 0..element.count {
             let (_, line) = lines.next().ok_or_else(|| {
@@ -329,8 +330,26 @@ fn read_binary_body(
                 element.name, element.count
             )
         };
+        // The smallest row (lists empty) must fit `count` times in what is left of the body:
+        // a huge declared count is an error here, not a long loop or a huge allocation.
+        let min_row: usize = element
+            .properties
+            .iter()
+            .map(|p| match p {
+                Property::Scalar { ty, .. } => ty.size(),
+                Property::List { count, .. } => count.size(),
+            })
+            .sum();
+        let left = body.len() - pos;
+        if min_row == 0 {
+            // An element without properties has no bytes: its rows hold nothing to read.
+            continue;
+        }
+        if element.count > left / min_row {
+            return Err(truncated(left / min_row));
+        }
         if e == vertex_index {
-            points.reserve(element.count.min(body.len()));
+            points.reserve(element.count);
         }
         for row in 0..element.count {
             let mut coords = [0f32; 3];
@@ -352,13 +371,19 @@ fn read_binary_body(
                             .get(pos..pos + count.size())
                             .ok_or_else(|| truncated(row))?;
                         let n = count.decode(bytes, big_endian);
-                        if n < 0.0 {
-                            return Err(format!("negative list length in '{}'", element.name));
+                        if !(n >= 0.0 && n.fract() == 0.0) {
+                            return Err(format!(
+                                "list length {n} in '{}' is not a count",
+                                element.name
+                            ));
                         }
-                        pos += count.size() + n as usize * item.size();
-                        if pos > body.len() {
-                            return Err(truncated(row));
-                        }
+                        // A float count type can declare any length: bound it by the bytes.
+                        let end = (n as usize)
+                            .checked_mul(item.size())
+                            .and_then(|b| b.checked_add(pos + count.size()))
+                            .filter(|&end| end <= body.len())
+                            .ok_or_else(|| truncated(row))?;
+                        pos = end;
                     }
                 }
             }
@@ -501,5 +526,66 @@ mod tests {
             let msg = parse_ply(bytes).unwrap_err();
             assert!(msg.contains(want), "{msg} (wanted {want})");
         }
+    }
+
+    const XYZ: &str = "property float x\nproperty float y\nproperty float z\n";
+
+    #[test]
+    fn huge_binary_vertex_count_is_an_error_before_any_allocation() {
+        let bytes = header("binary_little_endian", 1 << 60, XYZ);
+        let msg = parse_ply(&bytes).unwrap_err();
+        assert!(
+            msg.contains("ends inside 'vertex' row 0 of the 1152921504606846976"),
+            "{msg}"
+        );
+    }
+
+    #[test]
+    fn huge_ascii_vertex_count_reserves_no_more_than_the_body() {
+        // Used to reserve 2^60 points up front: "capacity overflow".
+        let mut bytes = header("ascii", 1 << 60, XYZ);
+        bytes.extend_from_slice(b"1 2 3\n");
+        let msg = parse_ply(&bytes).unwrap_err();
+        assert!(msg.contains("data ends after 1"), "{msg}");
+    }
+
+    #[test]
+    fn element_without_properties_and_huge_count_does_not_loop() {
+        // A property-less element has no bytes: 2^62 empty rows used to be iterated one by one.
+        let mut bytes = format!(
+            "ply\nformat binary_little_endian 1.0\nelement vertex 1\n{XYZ}element empty {}\n\
+             end_header\n",
+            1u64 << 62
+        )
+        .into_bytes();
+        for c in [1.0f32, 2.0, 3.0] {
+            bytes.extend_from_slice(&c.to_le_bytes());
+        }
+        assert_eq!(parse_ply(&bytes).unwrap(), vec![[1.0, 2.0, 3.0]]);
+    }
+
+    #[test]
+    fn float_list_count_is_bounded_by_the_data() {
+        // A float count type can say 1e30 items: `n as usize * size` used to overflow.
+        let mut bytes = header(
+            "binary_little_endian",
+            1,
+            &format!("{XYZ}property list float double extra\n"),
+        );
+        for c in [1.0f32, 2.0, 3.0, 1e30] {
+            bytes.extend_from_slice(&c.to_le_bytes());
+        }
+        let msg = parse_ply(&bytes).unwrap_err();
+        assert!(msg.contains("truncated"), "{msg}");
+        let mut bytes = header(
+            "binary_little_endian",
+            1,
+            &format!("{XYZ}property list float double extra\n"),
+        );
+        for c in [1.0f32, 2.0, 3.0, 0.5] {
+            bytes.extend_from_slice(&c.to_le_bytes());
+        }
+        let msg = parse_ply(&bytes).unwrap_err();
+        assert!(msg.contains("not a count"), "{msg}");
     }
 }

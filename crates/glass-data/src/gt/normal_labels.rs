@@ -363,10 +363,21 @@ pub fn read_pseudo_depth_npy(path: impl AsRef<Path>) -> Result<(usize, usize, Ve
         path: path.to_owned(),
         source,
     })?;
-    let array = Array2::<f32>::read_npy(bytes.as_slice()).map_err(|e| DataError::Format {
+    parse_pseudo_depth_npy(&bytes).map_err(|reason| DataError::Format {
         path: path.to_owned(),
-        reason: format!("NPY: expected an (H, W) float32 array: {e}"),
-    })?;
+        reason: format!("NPY: {reason}"),
+    })
+}
+
+/// Parses the bytes of a raw prediction: `(width, height, values)` of an `(H, W)` float32
+/// `.npy` (the in-memory half of [`read_pseudo_depth_npy`]).
+pub fn parse_pseudo_depth_npy(
+    bytes: &[u8],
+) -> std::result::Result<(usize, usize, Vec<f32>), String> {
+    // Refuse a declared shape larger than the data before the reader allocates it.
+    crate::formats::npy::check_npy_sizes(bytes, 4)?;
+    let array = Array2::<f32>::read_npy(bytes)
+        .map_err(|e| format!("expected an (H, W) float32 array: {e}"))?;
     let (height, width) = array.dim();
     let values = array.as_standard_layout().iter().copied().collect();
     Ok((width, height, values))

@@ -55,7 +55,10 @@ pub enum OutputState {
 /// same settings, unless `force`.
 pub fn check_output(out: &Path, settings: &Settings, force: bool) -> Result<OutputState> {
     let empty = match std::fs::read_dir(out) {
-        Ok(mut entries) => entries.next().is_none(),
+        // Temporary files of atomic writes that a killed run left do not count.
+        Ok(mut entries) => {
+            entries.all(|e| e.is_ok_and(|e| e.file_name().to_string_lossy().starts_with(".tmp")))
+        }
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => true,
         Err(source) => {
             return Err(DataError::Io {
@@ -145,6 +148,9 @@ pub struct FragmentRecord {
     pub cloud_file: String,
     pub points: usize,
     /// Points before the voxel grid; `None` when the fragment was kept from an earlier run.
+    /// Not in the manifest: a preparation resumed after a crash writes the manifest of an
+    /// uninterrupted one, byte for byte.
+    #[serde(skip)]
     pub fused_points: Option<usize>,
 }
 

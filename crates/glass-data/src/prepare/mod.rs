@@ -278,7 +278,12 @@ pub fn prepare(
     config.validate()?;
     let sequences = load_sequences(kind, raw, config.intrinsics, config.scenes.as_deref())?;
     let settings = config.settings(kind, raw);
+    // Before anything is written: a bad frame found half-way would leave a half-made folder.
+    check_inputs(&sequences, config)?;
     let state = check_output(out, &settings, config.force)?;
+    if out.is_dir() {
+        remove_temporary_files(out)?;
+    }
     write_json(&out.join(SETTINGS_FILE), &settings)?;
     write_scene_intrinsics(out, &sequences)?;
     let fragments_planned = sequences
@@ -316,6 +321,105 @@ pub fn prepare(
         fragments_reused: built.fragments.len() - built.fragments_fused,
         pairs: built.pairs,
         summary,
+    })
+}
+
+/// Removes the temporary files (`.tmp*`, see [`write_atomic`]) that a run killed while
+/// writing left under `dir`.
+fn remove_temporary_files(dir: &Path) -> Result<()> {
+    let io = |path: &Path| {
+        let path = path.to_owned();
+        move |source| DataError::Io { path, source }
+    };
+    for entry in std::fs::read_dir(dir).map_err(io(dir))? {
+        let path = entry.map_err(io(dir))?.path();
+        if path.is_dir() {
+            remove_temporary_files(&path)?;
+        } else if path
+            .file_name()
+            .is_some_and(|n| n.to_string_lossy().starts_with(".tmp"))
+        {
+            std::fs::remove_file(&path).map_err(io(&path))?;
+        }
+    }
+    Ok(())
+}
+
+/// The width, height and colour type of an image file from its header (nothing decoded).
+fn image_header(path: &Path) -> Result<(u32, u32, image::ColorType)> {
+    use image::ImageDecoder;
+    let io = |source| DataError::Io {
+        path: path.to_owned(),
+        source,
+    };
+    let bad = |e: image::ImageError| DataError::Image {
+        path: path.to_owned(),
+        reason: e.to_string(),
+    };
+    let decoder = image::ImageReader::open(path)
+        .map_err(io)?
+        .with_guessed_format()
+        .map_err(io)?
+        .into_decoder()
+        .map_err(bad)?;
+    let (w, h) = decoder.dimensions();
+    Ok((w, h, decoder.color_type()))
+}
+
+/// Checks every frame that the preparation will read, before anything is written: colour and
+/// depth files open as images, depth is 16-bit single-channel of the colour image's size, the
+/// principal point lies in the image; the image of each block (its first frame) and its depth
+/// decode in full. Files that are cut short after a valid header can still fail later, in the
+/// fusion; the complete files written until then are kept and a rerun resumes them.
+fn check_inputs(sequences: &[RawSequence], config: &PrepareConfig) -> Result<()> {
+    let f = config.frames_per_fragment;
+    let frames: Vec<(&RawSequence, usize, &RawFrame)> = sequences
+        .iter()
+        .flat_map(|s| {
+            let used = s.frames.len() / f * f;
+            s.frames[..used]
+                .iter()
+                .enumerate()
+                .map(move |(i, fr)| (s, i, fr))
+        })
+        .collect();
+    frames.par_iter().try_for_each(|&(seq, i, frame)| {
+        let (w, h, _) = image_header(&frame.color_path)?;
+        let (dw, dh, depth_type) = image_header(&frame.depth_path)?;
+        if depth_type != image::ColorType::L16 {
+            return Err(DataError::Format {
+                path: frame.depth_path.clone(),
+                reason: format!("depth must be a 16-bit single-channel PNG, found {depth_type:?}"),
+            });
+        }
+        if (dw, dh) != (w, h) {
+            return Err(DataError::Format {
+                path: frame.depth_path.clone(),
+                reason: format!(
+                    "depth is {dw}x{dh}, expected {w}x{h} (the size of {})",
+                    frame.color_path.display()
+                ),
+            });
+        }
+        let k = &seq.intrinsics;
+        if !(k.cx > 0.0 && k.cx < f64::from(w) && k.cy > 0.0 && k.cy < f64::from(h)) {
+            return Err(DataError::Format {
+                path: frame.color_path.clone(),
+                reason: format!(
+                    "the principal point ({}, {}) of sequence {}'s intrinsics \
+                     (camera-intrinsics.txt or --intrinsics) lies outside this {w}x{h} image",
+                    k.cx,
+                    k.cy,
+                    seq.id()
+                ),
+            });
+        }
+        if i % f == 0 {
+            let rgb = read_rgb(&frame.color_path)?;
+            let size = (rgb.width() as usize, rgb.height() as usize);
+            read_depth_png(&frame.depth_path, config.decoding, Some(size))?;
+        }
+        Ok(())
     })
 }
 

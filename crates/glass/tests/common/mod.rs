@@ -58,3 +58,74 @@ pub fn tiny_benchmark(dir: &Path, frames: u32, sequences: u32, seed: u64) -> Pat
     ]));
     prepared
 }
+
+/// Random weights of the model preset `preset` (seeded), saved as a glass checkpoint at `path`.
+pub fn random_weights(path: &Path, preset: &str, seed: i64) -> String {
+    let config = glass_model::MatrConfig::preset(preset).unwrap();
+    let model = glass_model::Matr::new(&config, tch::Device::Cpu, seed as u64).unwrap();
+    glass_model::checkpoint::save(&model, path).unwrap();
+    path.to_str().unwrap().to_string()
+}
+
+/// Asserts the exit code, that standard error is one `error: ` line holding every needle
+/// (case-insensitive), and that nothing panicked; returns standard error.
+pub fn assert_fails(args: &[&str], code: i32, needles: &[&str]) -> String {
+    let out = glass(args);
+    let err = stderr(&out);
+    assert_eq!(out.status.code(), Some(code), "{args:?}: {err}");
+    assert!(
+        !err.contains("panicked") && !err.contains("RUST_BACKTRACE"),
+        "{args:?}: {err}"
+    );
+    let lines: Vec<&str> = err
+        .lines()
+        .filter(|l| !l.trim().is_empty() && !l.starts_with('['))
+        .collect();
+    assert_eq!(lines.len(), 1, "{args:?}: one error line: {err}");
+    assert!(lines[0].starts_with("error: "), "{args:?}: {err}");
+    // The matrix, for `--nocapture`: the command, the exit code and the message.
+    eprintln!(
+        "MATRIX {} | {code} | {}",
+        args[..2.min(args.len())].join(" "),
+        lines[0]
+    );
+    let lower = lines[0].to_lowercase();
+    for needle in needles {
+        assert!(
+            lower.contains(&needle.to_lowercase()),
+            "{args:?}: no '{needle}' in: {err}"
+        );
+    }
+    err
+}
+
+/// Every file under `dir`, relative to it, sorted.
+pub fn files_under(dir: &Path) -> Vec<PathBuf> {
+    fn walk(root: &Path, dir: &Path, out: &mut Vec<PathBuf>) {
+        let Ok(entries) = std::fs::read_dir(dir) else {
+            return;
+        };
+        for entry in entries {
+            let path = entry.unwrap().path();
+            if path.is_dir() {
+                walk(root, &path, out);
+            } else {
+                out.push(path.strip_prefix(root).unwrap().to_path_buf());
+            }
+        }
+    }
+    let mut out = Vec::new();
+    walk(dir, dir, &mut out);
+    out.sort();
+    out
+}
+
+/// A folder that a failed command must leave absent or empty (of files).
+pub fn assert_no_output(dir: &Path) {
+    let files = files_under(dir);
+    assert!(
+        files.is_empty(),
+        "{} holds {files:?} after a failure",
+        dir.display()
+    );
+}
