@@ -7,7 +7,7 @@ use std::time::Instant;
 
 use anyhow::{Context, Result};
 use glass_data::io::{write_atomic, write_png_rgb};
-use glass_data::matr::MatrBenchmark;
+use glass_data::matr::{MatrBenchmark, MatrPair};
 use glass_geometry::metrics::{EvaluationReport, PairMetrics};
 use glass_geometry::pnp::PnpRansacOptions;
 use glass_model::{checkpoint, Matr};
@@ -28,7 +28,8 @@ pub struct EvalArgs {
     /// A prepared benchmark (`glass prepare` output, or the 2D3D-MATR layout).
     #[arg(long)]
     pub data: PathBuf,
-    /// The split to evaluate.
+    /// The split to evaluate: a name (train, val, test), several joined by commas, or `all`
+    /// (every split the benchmark has).
     #[arg(long, default_value = "test")]
     pub split: String,
     /// Write the report as JSON here (atomically).
@@ -86,6 +87,28 @@ fn correspondences_csv(r: &Registration) -> String {
     out
 }
 
+/// The pairs of `split`: one split, several joined by commas (in that order), or `all` (train,
+/// val and test, those the benchmark has).
+fn read_splits(bench: &MatrBenchmark, split: &str) -> Result<Vec<MatrPair>> {
+    let names: Vec<&str> = if split == "all" {
+        ["train", "val", "test"]
+            .into_iter()
+            .filter(|s| bench.metadata_path(s).is_ok())
+            .collect()
+    } else {
+        split.split(',').map(str::trim).collect()
+    };
+    let mut pairs = Vec::new();
+    for name in names {
+        pairs.extend(
+            bench
+                .read_split(name)
+                .map_err(|e| BadInput(e.to_string()))?,
+        );
+    }
+    Ok(pairs)
+}
+
 /// Evaluates `model` on `split` of `bench` (at most `max_pairs` pairs), with a progress bar.
 pub fn evaluate(
     model: &Matr,
@@ -97,9 +120,7 @@ pub fn evaluate(
     dump: Option<&Path>,
 ) -> Result<Evaluation> {
     let start = Instant::now();
-    let mut pairs = bench
-        .read_split(split)
-        .map_err(|e| BadInput(e.to_string()))?;
+    let mut pairs = read_splits(bench, split)?;
     if let Some(n) = max_pairs {
         pairs.truncate(n);
     }
@@ -174,13 +195,7 @@ pub fn evaluate(
 pub fn run(args: &EvalArgs) -> Result<()> {
     tch::set_num_threads(args.threads.max(1));
     let device = crate::parse_device(&args.device)?;
-    if !args.weights.is_file() {
-        return Err(BadInput(format!(
-            "--weights {}: no such file",
-            args.weights.display()
-        ))
-        .into());
-    }
+    crate::require_file("--weights", &args.weights)?;
     let model = checkpoint::load(&args.weights, device).map_err(|e| BadInput(e.to_string()))?;
     let bench = MatrBenchmark::open(&args.data).map_err(|e| BadInput(e.to_string()))?;
     if let Some(dir) = &args.dump_correspondences {

@@ -50,6 +50,20 @@ fn eval_prints_the_tables_and_writes_the_reports() {
     let first = std::fs::read_to_string(dump.join("pair_00000.csv")).unwrap();
     assert!(first.starts_with("u,v,x_m,y_m,z_m,score,pnp_inlier"));
 
+    // Several splits at once: `all` is train, val and test in that order.
+    let all = ok(&glass(&[
+        "eval",
+        "--weights",
+        weights.to_str().unwrap(),
+        "--data",
+        &data,
+        "--split",
+        "all",
+        "--max-pairs",
+        "3",
+    ]));
+    assert!(all.starts_with("3 pairs of split all"), "{all}");
+
     // The modality figure of the first test pair.
     let picture = dir.path().join("features.png");
     let viz = ok(&glass(&[
