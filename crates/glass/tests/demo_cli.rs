@@ -3,6 +3,8 @@
 //! registers a synthetic room with given weights; bad arguments exit with code 2 and a line
 //! naming the problem.
 
+mod common;
+
 use std::process::Command;
 
 fn glass() -> Command {
@@ -56,9 +58,7 @@ fn bad_demo_arguments_exit_2() {
 fn learned_demo_reports_errors_against_the_truth() {
     let dir = tempfile::tempdir().unwrap();
     let weights = dir.path().join("tiny-glass.safetensors");
-    let config = glass_model::MatrConfig::preset("tiny-glass").unwrap();
-    let model = glass_model::Matr::new(&config, tch::Device::Cpu, 11).unwrap();
-    glass_model::checkpoint::save(&model, &weights).unwrap();
+    common::random_weights(&weights, "tiny-glass", 11);
     let out = dir.path().join("pictures");
     let output = glass()
         .args(["demo", "--json", "--weights"])

@@ -4,19 +4,15 @@
 
 mod common;
 
-use common::{glass, ok, tiny_benchmark};
-use glass_model::{checkpoint, Matr, MatrConfig};
-use tch::Device;
+use common::{glass, ok, random_weights, tiny_benchmark};
 
 #[test]
 fn eval_prints_the_tables_and_writes_the_reports() {
     let dir = tempfile::tempdir().unwrap();
     let data = tiny_benchmark(dir.path(), 150, 3, 21);
     let data = data.to_str().unwrap().to_string();
-    let config = MatrConfig::preset("tiny-glass").unwrap();
-    let model = Matr::new(&config, Device::Cpu, 3).unwrap();
     let weights = dir.path().join("tiny.safetensors");
-    checkpoint::save(&model, &weights).unwrap();
+    random_weights(&weights, "tiny-glass", 3);
     let json = dir.path().join("report.json");
     let csv = dir.path().join("report.csv");
     let dump = dir.path().join("matches");

@@ -6,9 +6,7 @@ use std::path::Path;
 
 mod common;
 
-use common::{glass, stderr, tiny_benchmark};
-use glass_model::{checkpoint, Matr, MatrConfig};
-use tch::Device;
+use common::{glass, random_weights, stderr, tiny_benchmark};
 
 fn write(path: &Path, text: &str) -> String {
     std::fs::write(path, text).unwrap();
@@ -24,10 +22,8 @@ fn register_reports_a_pose_or_a_clear_failure_and_rejects_misfits() {
     let cloud = seq.join("cloud_000.npy");
     let (image, cloud) = (image.to_str().unwrap(), cloud.to_str().unwrap());
     let k = write(&dir.path().join("k.txt"), "585 585 320 240\n");
-    let weights = dir.path().join("tiny.safetensors");
-    let model = Matr::new(&MatrConfig::preset("tiny-glass").unwrap(), Device::Cpu, 5).unwrap();
-    checkpoint::save(&model, &weights).unwrap();
-    let weights = weights.to_str().unwrap();
+    let weights = random_weights(&dir.path().join("tiny.safetensors"), "tiny-glass", 5);
+    let weights = weights.as_str();
     let out_dir = dir.path().join("pictures");
     let base = |k: &str, cloud: &str| {
         vec![

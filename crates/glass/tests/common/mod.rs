@@ -60,9 +60,9 @@ pub fn tiny_benchmark(dir: &Path, frames: u32, sequences: u32, seed: u64) -> Pat
 }
 
 /// Random weights of the model preset `preset` (seeded), saved as a glass checkpoint at `path`.
-pub fn random_weights(path: &Path, preset: &str, seed: i64) -> String {
+pub fn random_weights(path: &Path, preset: &str, seed: u64) -> String {
     let config = glass_model::MatrConfig::preset(preset).unwrap();
-    let model = glass_model::Matr::new(&config, tch::Device::Cpu, seed as u64).unwrap();
+    let model = glass_model::Matr::new(&config, tch::Device::Cpu, seed).unwrap();
     glass_model::checkpoint::save(&model, path).unwrap();
     path.to_str().unwrap().to_string()
 }
