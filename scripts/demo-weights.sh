@@ -1,12 +1,15 @@
 #!/usr/bin/env bash
 # How the bundled demo weights (crates/glass/assets/demo-tiny-glass.safetensors) and the README's
 # miniature ablation table are made, on a CPU machine:
-#   bash scripts/demo-weights.sh [WORK_DIR] [EPOCHS]     (default runs/, 20 epochs)
-# 1. 12 training rooms (seed 1000) -> benchmark (89 train / 71 val / 67 test pairs);
-# 2. 4 held-out rooms (seed 5000: scenes and seeds never used in training) -> benchmark;
-# 3. tiny-glass and the tiny baseline (LGE and GDC off) trained the same way, side by side,
-#    one libtorch thread each (--resume continues an interrupted run exactly);
-# 4. glass eval of both on every held-out pair and on the real Red Kitchen pairs.
+#   bash scripts/demo-weights.sh [WORK_DIR] [EPOCHS]     (default runs/, 14 epochs)
+# 1. 28 training rooms (12 of seed 1000, 16 of seed 2000), all three walks of each in the train
+#    split (walks 1-2 train, walk 3 val) -> one benchmark at 5 cm voxels (468 train / 244 val pairs);
+# 2. 4 held-out rooms (seed 5000: scenes and seeds never used in training) and the real Red Kitchen
+#    frames 0-99 -> benchmarks prepared the same way;
+# 3. configs/demo-tiny-glass.toml (tiny-glass at 5 cm, centred features) and its baseline
+#    configs/demo-tiny.toml (LGE and GDC off)
+#    trained the same way, side by side, one libtorch thread each (--resume continues exactly);
+# 4. glass eval of both on every held-out pair and on the real pairs.
 # Every step resumes or is skipped when its output exists, so a rerun continues.
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -15,16 +18,36 @@ source scripts/env.sh
 glass_need_rust
 glass_need_torch
 WORK="${1:-runs}"
-EPOCHS="${2:-20}"
+EPOCHS="${2:-14}"
 SHARED="${GLASS_SHARED_DIR:-$ROOT/../shared}"
 cargo build --release -p glass
 GLASS="$ROOT/target/release/glass"
+# The demo config's stage-0 voxel, and the radius within which a pixel and a point overlap.
+PREP=(--voxel-m 0.05 --overlap-tolerance-m 0.075)
 mkdir -p "$WORK"
 
 [ -d "$WORK/synth-train" ] || "$GLASS" synth --out "$WORK/synth-train" --scenes 12 --seed 1000
-"$GLASS" prepare 7scenes --raw "$WORK/synth-train" --out "$WORK/synth-train-prepared"
+[ -d "$WORK/synth-train2" ] || "$GLASS" synth --out "$WORK/synth-train2" --scenes 16 --seed 2000
+# One raw tree of all 28 rooms (links to the renders) whose TrainSplit lists every walk, so that
+# prepare gives walks 1-2 as train and walk 3 as val (the held-out rooms are the test data).
+all="$WORK/synth-train-all"
+link_rooms() { # RENDER_DIR NAME_PREFIX
+    local room
+    for room in "$1"/synth-*/; do
+        room="${room%/}"
+        local dest="$all/$2$(basename "$room")"
+        mkdir -p "$dest"
+        for walk in "$room"/seq-*; do ln -sfn "$(realpath "$walk")" "$dest/$(basename "$walk")"; done
+        cp "$room/camera-intrinsics.txt" "$dest/"
+        printf 'sequence1\nsequence2\nsequence3\n' > "$dest/TrainSplit.txt"
+        : > "$dest/TestSplit.txt"
+    done
+}
+link_rooms "$WORK/synth-train" ""
+link_rooms "$WORK/synth-train2" "s2-"
+"$GLASS" prepare 7scenes --raw "$all" --out "$WORK/p5-train" "${PREP[@]}"
 [ -d "$WORK/synth-heldout" ] || "$GLASS" synth --out "$WORK/synth-heldout" --scenes 4 --seed 5000
-"$GLASS" prepare 7scenes --raw "$WORK/synth-heldout" --out "$WORK/synth-heldout-prepared"
+"$GLASS" prepare 7scenes --raw "$WORK/synth-heldout" --out "$WORK/p5-heldout" "${PREP[@]}"
 # The real frames 0-99 of Red Kitchen in the 7-Scenes raw layout (one sequence).
 if [ ! -d "$WORK/real-raw/redkitchen/seq-01" ]; then
     mkdir -p "$WORK/real-raw/redkitchen/seq-01"
@@ -32,24 +55,24 @@ if [ ! -d "$WORK/real-raw/redkitchen/seq-01" ]; then
     printf 'sequence1\n' > "$WORK/real-raw/redkitchen/TrainSplit.txt"
     : > "$WORK/real-raw/redkitchen/TestSplit.txt"
 fi
-"$GLASS" prepare 7scenes --raw "$WORK/real-raw" --out "$WORK/real-prep"
+"$GLASS" prepare 7scenes --raw "$WORK/real-raw" --out "$WORK/p5-real" "${PREP[@]}"
 
 train() {
-    local config="$1" out="$WORK/t$EPOCHS-$1"
+    local config="$1" out="$WORK/c5-$1"
     local resume=()
     [ -f "$out/train_state.safetensors" ] && resume=(--resume)
-    "$GLASS" train --config "$config" --data "$WORK/synth-train-prepared" --out "$out" \
-        --epochs "$EPOCHS" --lr 1e-3 --threads 1 "${resume[@]}"
+    "$GLASS" train --config "configs/demo-$config.toml" --data "$WORK/p5-train" --out "$out" \
+        --epochs "$EPOCHS" --lr 1e-3 --threads 1 --max-val-pairs 60 "${resume[@]}"
 }
-train tiny-glass > "$WORK/t$EPOCHS-tiny-glass.log" 2>&1 &
-train tiny > "$WORK/t$EPOCHS-tiny.log" 2>&1 &
+train tiny-glass > "$WORK/c5-tiny-glass.log" 2>&1 &
+train tiny > "$WORK/c5-tiny.log" 2>&1 &
 wait
 
 for config in tiny-glass tiny; do
-    w="$WORK/t$EPOCHS-$config/last.safetensors"
-    "$GLASS" eval --weights "$w" --data "$WORK/synth-heldout-prepared" --split all \
+    w="$WORK/c5-$config/last.safetensors"
+    "$GLASS" eval --weights "$w" --data "$WORK/p5-heldout" --split all \
         --json "$WORK/eval-heldout-$config.json" | tee "$WORK/eval-heldout-$config.md"
-    "$GLASS" eval --weights "$w" --data "$WORK/real-prep" --split all \
+    "$GLASS" eval --weights "$w" --data "$WORK/p5-real" --split all \
         --json "$WORK/eval-real-$config.json" | tee "$WORK/eval-real-$config.md"
 done
-echo "bundle: cp $WORK/t$EPOCHS-tiny-glass/last.safetensors crates/glass/assets/demo-tiny-glass.safetensors"
+echo "bundle: cp $WORK/c5-tiny-glass/last.safetensors crates/glass/assets/demo-tiny-glass.safetensors"

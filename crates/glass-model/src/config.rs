@@ -29,6 +29,14 @@ pub struct MatrConfig {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ModelConfig {
+    /// Subtract each sample's mean over its nodes (pixels) from every feature set before the L2
+    /// normalisation (coarse and fine, image and points). Not in 2D3D-MATR or GLASS (absent =
+    /// off): a training aid for small models, whose features start nearly constant per modality
+    /// and sit for hundreds of steps on the circle losses' collapsed plateau (the test
+    /// `tiny_centred_features_remove_the_modality_mean` prints the first, and
+    /// `scripts/overfit-centering.sh` the second).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub center_features: bool,
     /// ResNet-FPN image backbone.
     pub image_backbone: ImageBackboneConfig,
     /// KPConv-FPN point backbone.
@@ -511,6 +519,7 @@ impl MatrConfig {
     pub fn paper_7scenes() -> Self {
         Self {
             model: ModelConfig {
+                center_features: false,
                 image_backbone: ImageBackboneConfig {
                     input: ImageInput::Gray,
                     init_dim: 128,
@@ -1041,6 +1050,32 @@ mod tests {
             let text = config.to_toml_string();
             assert_eq!(MatrConfig::from_toml_str(&text).unwrap(), config, "{name}");
         }
+    }
+
+    #[test]
+    fn center_features_is_off_unless_set_and_round_trips() {
+        let text = MatrConfig::tiny().to_toml_string();
+        assert!(!text.contains("center_features"), "absent when off");
+        let mut config = MatrConfig::tiny();
+        config.model.center_features = true;
+        let text = config.to_toml_string();
+        assert!(text.contains("center_features = true"), "{text}");
+        assert_eq!(MatrConfig::from_toml_str(&text).unwrap(), config);
+    }
+
+    #[test]
+    fn the_configs_in_the_repository_load_and_validate() {
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs");
+        let mut seen = 0;
+        for entry in std::fs::read_dir(&dir).unwrap() {
+            let path = entry.unwrap().path();
+            if path.extension().is_some_and(|e| e == "toml") {
+                let config = MatrConfig::from_toml_file(&path).unwrap();
+                config.validate().unwrap();
+                seen += 1;
+            }
+        }
+        assert!(seen >= 2, "{seen} configs in {}", dir.display());
     }
 
     #[test]

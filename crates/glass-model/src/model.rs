@@ -413,8 +413,16 @@ impl Matr {
         let d = tokens.img.size()[2];
         let map = tokens.img.transpose(1, 2).contiguous().view([1, d, gh, gw]);
         let levels = self.img_pyramid.forward(&map);
-        let img_feats_c = image_node_features(&levels);
-        let pcd_feats_c = l2_normalize(&tokens.pcd.squeeze_dim(0), 1);
+        let pcd = tokens.pcd.squeeze_dim(0);
+        let (img_feats_c, pcd_feats_c) = if self.config.model.center_features {
+            let centred: Vec<Tensor> = levels.iter().map(centre_map).collect();
+            (
+                image_node_features(&centred),
+                l2_normalize(&centre_rows(&pcd), 1),
+            )
+        } else {
+            (image_node_features(&levels), l2_normalize(&pcd, 1))
+        };
         (levels, img_feats_c, pcd_feats_c)
     }
 
@@ -425,8 +433,14 @@ impl Matr {
         let tokens = self.transformer_stage(&image, &points, &input.pyramid)?;
         let (img_levels, img_feats_c, pcd_feats_c) = self.pyramid_stage(&tokens);
         let c = image.fine.size()[1];
-        let img_feats_f = l2_normalize(&image.fine.squeeze_dim(0).view([c, -1]).transpose(0, 1), 1);
-        let pcd_feats_f = l2_normalize(&points.fine, 1);
+        let mut img_fine = image.fine.squeeze_dim(0).view([c, -1]).transpose(0, 1);
+        let mut pcd_fine = points.fine.shallow_clone();
+        if self.config.model.center_features {
+            img_fine = centre_rows(&img_fine);
+            pcd_fine = centre_rows(&pcd_fine);
+        }
+        let img_feats_f = l2_normalize(&img_fine, 1);
+        let pcd_feats_f = l2_normalize(&pcd_fine, 1);
         Ok(MatrFeatures {
             image,
             points,
@@ -621,4 +635,14 @@ impl Matr {
     fn zero(&self) -> Tensor {
         Tensor::zeros([], (Kind::Float, self.device()))
     }
+}
+
+/// `x (N, C)` minus its mean row ([`crate::config::ModelConfig::center_features`]).
+fn centre_rows(x: &Tensor) -> Tensor {
+    x - x.mean_dim(0, true, Kind::Float)
+}
+
+/// `x (1, C, H, W)` minus its mean over the pixels ([`crate::config::ModelConfig::center_features`]).
+fn centre_map(x: &Tensor) -> Tensor {
+    x - x.mean_dim([2i64, 3].as_slice(), true, Kind::Float)
 }

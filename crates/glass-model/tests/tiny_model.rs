@@ -428,3 +428,41 @@ fn tiny_ablation_rows_build_their_modules() {
         assert_eq!(has("dino").is_some(), dino, "{row}");
     }
 }
+
+/// Length of the mean of the unit rows of `x (N, C)`: 1 when every row is the same direction.
+fn mean_resultant(x: &Tensor) -> f64 {
+    x.mean_dim(0, false, Kind::Float).norm().double_value(&[])
+}
+
+#[test]
+fn tiny_centred_features_remove_the_modality_mean() {
+    let plain = MatrConfig::tiny();
+    let mut centred = plain.clone();
+    centred.model.center_features = true;
+    let s = sample(&plain);
+    // The switch adds no parameters: the same seed gives the same weights.
+    let (fp, _) = Matr::new(&plain, Device::Cpu, 6)
+        .unwrap()
+        .forward(&s.input)
+        .unwrap();
+    let (fc, _) = Matr::new(&centred, Device::Cpu, 6)
+        .unwrap()
+        .forward(&s.input)
+        .unwrap();
+    assert!(fp.points.fine.equal(&fc.points.fine));
+    for (name, p, c) in [
+        ("image coarse", &fp.img_feats_c, &fc.img_feats_c),
+        ("point coarse", &fp.pcd_feats_c, &fc.pcd_feats_c),
+        ("image fine", &fp.img_feats_f, &fc.img_feats_f),
+        ("point fine", &fp.pcd_feats_f, &fc.pcd_feats_f),
+    ] {
+        let norms = c.norm_scalaropt_dim(2.0, [1], false);
+        assert!(
+            (norms - 1.0).abs().max().double_value(&[]) < 1e-4,
+            "{name}: unit rows"
+        );
+        let (rp, rc) = (mean_resultant(p), mean_resultant(c));
+        eprintln!("{name}: mean resultant {rp:.3} plain, {rc:.3} centred");
+        assert!(rc < rp && rc < 0.5, "{name}: {rp} plain, {rc} centred");
+    }
+}

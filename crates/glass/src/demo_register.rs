@@ -9,6 +9,7 @@ use std::time::Instant;
 use anyhow::{Context, Result};
 use glass_data::io::write_png_rgb;
 use glass_data::matr::MatrBenchmark;
+use glass_data::prepare::overlap::OverlapParams;
 use glass_data::prepare::{prepare, DatasetKind, PrepareConfig};
 use glass_data::synth::{write_dataset, SensorOptions, SynthConfig};
 use glass_geometry::metrics::RegistrationErrors;
@@ -77,8 +78,16 @@ pub fn run(weights: &Path, out: &Path, seed: u64, quiet: bool) -> Result<Registe
     };
     write_dataset(&raw, &synth, false, &|| {}).context("rendering the demo scene")?;
     say("fusing fragments and pairing them with images (glass prepare 7scenes)");
+    // Fragments at the model's stage-0 voxel, and pixels overlapping points within the radius of
+    // its ground truth: the settings its training benchmark was prepared with (scripts/demo-weights.sh).
+    let model_config = model.config();
     let config = PrepareConfig {
         pixel_stride: 2,
+        voxel_m: model_config.model.point_backbone.base_voxel_size as f32,
+        overlap: OverlapParams {
+            tolerance_m: model_config.loss.fine.positive_radius_3d,
+            ..OverlapParams::default()
+        },
         ..PrepareConfig::default()
     };
     prepare(DatasetKind::SevenScenes, &raw, &prepared, &config, &|_| {})

@@ -88,6 +88,10 @@ pub struct TrainArgs {
     /// Use only the first N pairs of each epoch's order (and of the val split), for quick runs.
     #[arg(long)]
     pub max_pairs: Option<usize>,
+    /// Validate on at most N pairs of the val split, evenly spaced over it (so every scene is
+    /// seen), which bounds the time each epoch's validation takes.
+    #[arg(long)]
+    pub max_val_pairs: Option<usize>,
     /// Gaussian noise (standard deviation, m) added to the depth of the normal labels only.
     #[arg(long, default_value_t = 0.0)]
     pub depth_noise: f32,
@@ -305,6 +309,9 @@ pub fn run(args: &TrainArgs) -> Result<()> {
     if args.max_pairs == Some(0) {
         return Err(bad("--max-pairs 0: must be >= 1"));
     }
+    if args.max_val_pairs == Some(0) {
+        return Err(bad("--max-val-pairs 0: must be >= 1"));
+    }
     if let Some(dir) = &args.label_depth {
         if !dir.is_dir() {
             return Err(bad(format!(
@@ -373,6 +380,9 @@ pub fn run(args: &TrainArgs) -> Result<()> {
     };
     if let Some(max) = args.max_pairs {
         val_pairs.truncate(max);
+    }
+    if let Some(max) = args.max_val_pairs {
+        val_pairs = evenly_spaced(val_pairs, max);
     }
 
     let mut model;
@@ -568,4 +578,31 @@ pub fn run(args: &TrainArgs) -> Result<()> {
     }
     println!("wrote {}", out.display());
     Ok(())
+}
+
+/// At most `max` of `items`, evenly spaced over them (the first included), in their order.
+fn evenly_spaced<T>(items: Vec<T>, max: usize) -> Vec<T> {
+    let n = items.len();
+    if n <= max {
+        return items;
+    }
+    let keep: std::collections::BTreeSet<usize> = (0..max).map(|i| i * n / max).collect();
+    items
+        .into_iter()
+        .enumerate()
+        .filter_map(|(i, item)| keep.contains(&i).then_some(item))
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::evenly_spaced;
+
+    #[test]
+    fn evenly_spaced_keeps_all_or_spreads_the_choice() {
+        assert_eq!(evenly_spaced(vec![1, 2, 3], 5), vec![1, 2, 3]);
+        assert_eq!(evenly_spaced((0..10).collect(), 3), vec![0, 3, 6]);
+        assert_eq!(evenly_spaced((0..10).collect(), 5), vec![0, 2, 4, 6, 8]);
+        assert_eq!(evenly_spaced((0..7).collect(), 1), vec![0]);
+    }
 }

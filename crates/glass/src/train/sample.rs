@@ -186,6 +186,9 @@ fn build(
             stride: p.stride as usize,
         },
         max_points_per_patch: p.pcd_num_points_in_patch as usize,
+        // The pixel-point pairs are the fine loss's positives (0.0375 m in 2D3D-MATR, where both
+        // are hard-coded); one number keeps them equal when a config scales the voxel.
+        radius_3d_m: config.loss.fine.positive_radius_3d,
         ..GtConfig::default()
     };
     let truth = gt::compute(
