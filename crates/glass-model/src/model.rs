@@ -266,6 +266,12 @@ impl Matr {
         &self.config
     }
 
+    /// Replaces the inference-time matching settings (no weight depends on them); the other
+    /// sections of the config stay as built.
+    pub fn set_matching(&mut self, matching: crate::config::MatchingConfig) {
+        self.config.matching = matching;
+    }
+
     /// The weights.
     pub fn var_store(&self) -> &VarStore {
         &self.vs

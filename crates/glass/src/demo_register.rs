@@ -128,7 +128,7 @@ pub fn run(weights: &Path, out: &Path, seed: u64, quiet: bool) -> Result<Registe
         &sample.cloud,
         &pose.cloud_to_camera,
         &sample.intrinsics,
-        0.025,
+        model_config.model.point_backbone.base_voxel_size,
     );
     write_png_rgb(&projection_png, &overlay)?;
     Ok(RegisterDemoReport {

@@ -59,6 +59,11 @@ pub struct EvalArgs {
     /// Intra-op CPU threads of libtorch.
     #[arg(long, default_value_t = 2)]
     pub threads: i32,
+    /// Keep at least this many coarse patch pairs per image (`matching.coarse.num_correspondences`;
+    /// default: the weights' config, 96 in 2D3D-MATR and 32 in the tiny presets). More pairs
+    /// give PnP-RANSAC more correspondences.
+    #[arg(long)]
+    pub coarse_correspondences: Option<i64>,
 }
 
 /// The evaluation of one split.
@@ -196,7 +201,15 @@ pub fn run(args: &EvalArgs) -> Result<()> {
     tch::set_num_threads(args.threads.max(1));
     let device = crate::parse_device(&args.device)?;
     crate::require_file("--weights", &args.weights)?;
-    let model = checkpoint::load(&args.weights, device).map_err(|e| BadInput(e.to_string()))?;
+    let mut model = checkpoint::load(&args.weights, device).map_err(|e| BadInput(e.to_string()))?;
+    if let Some(n) = args.coarse_correspondences {
+        if n < 1 {
+            return Err(BadInput(format!("--coarse-correspondences {n}: must be >= 1")).into());
+        }
+        let mut matching = model.config().matching.clone();
+        matching.coarse.num_correspondences = n;
+        model.set_matching(matching);
+    }
     let bench = MatrBenchmark::open(&args.data).map_err(|e| BadInput(e.to_string()))?;
     if let Some(dir) = &args.dump_correspondences {
         std::fs::create_dir_all(dir)

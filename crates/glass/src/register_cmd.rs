@@ -40,10 +40,10 @@ pub struct RegisterArgs {
     /// Folder for the pictures (created; files in it are replaced atomically).
     #[arg(long, default_value = "glass-register")]
     pub out: PathBuf,
-    /// Voxel size the cloud is subsampled to before the network, m (the network's stage-0
-    /// voxel).
-    #[arg(long, default_value_t = 0.025)]
-    pub voxel_m: f32,
+    /// Voxel size the cloud is subsampled to before the network, m (default: the network's
+    /// stage-0 voxel, from the weights' config; 0.025 for the 2D3D-MATR presets).
+    #[arg(long)]
+    pub voxel_m: Option<f32>,
     /// At most this many cloud points after voxelisation (a seeded random subset beyond it).
     #[arg(long, default_value_t = 30_000)]
     pub max_points: usize,
@@ -103,9 +103,12 @@ pub fn run(args: &RegisterArgs) -> Result<()> {
     let k = Intrinsics::read(&args.intrinsics).map_err(|e| BadInput(e.to_string()))?;
     check_intrinsics_fit(&k, image.width(), image.height(), &args.intrinsics)?;
     let raw_cloud = read_cloud(&args.cloud).map_err(|e| BadInput(e.to_string()))?;
+    let voxel_m = args
+        .voxel_m
+        .unwrap_or(config.model.point_backbone.base_voxel_size as f32);
     let mut cloud = voxel_downsample(
         &raw_cloud,
-        args.voxel_m,
+        voxel_m,
         GridAnchor::Open3d,
         CellOrder::FirstOccurrence,
     )
@@ -117,7 +120,7 @@ pub fn run(args: &RegisterArgs) -> Result<()> {
             format!(
                 "{} points after {} m voxelisation, at least {MIN_CLOUD_POINTS} are needed",
                 cloud.len(),
-                args.voxel_m
+                voxel_m
             ),
         ));
     }
@@ -164,13 +167,7 @@ pub fn run(args: &RegisterArgs) -> Result<()> {
         300,
     );
     write_png_rgb(args.out.join("matches.png"), &picture)?;
-    let overlay = projection_overlay(
-        &image,
-        &cloud,
-        &pose.cloud_to_camera,
-        &k,
-        args.voxel_m as f64,
-    );
+    let overlay = projection_overlay(&image, &cloud, &pose.cloud_to_camera, &k, voxel_m as f64);
     write_png_rgb(args.out.join("projection.png"), &overlay)?;
 
     let m = pose.cloud_to_camera.matrix();

@@ -60,6 +60,47 @@ fn eval_prints_the_tables_and_writes_the_reports() {
     ]));
     assert!(all.starts_with("3 pairs of split all"), "{all}");
 
+    // More coarse patch pairs than the weights' config keeps: never fewer correspondences.
+    let dump_more = dir.path().join("matches-more");
+    ok(&glass(&[
+        "eval",
+        "--weights",
+        weights.to_str().unwrap(),
+        "--data",
+        &data,
+        "--split",
+        "test",
+        "--max-pairs",
+        "1",
+        "--coarse-correspondences",
+        "128",
+        "--dump-correspondences",
+        dump_more.to_str().unwrap(),
+    ]));
+    let rows = |d: &std::path::Path| {
+        std::fs::read_to_string(d.join("pair_00000.csv"))
+            .unwrap()
+            .lines()
+            .count()
+    };
+    assert!(
+        rows(&dump_more) >= rows(&dump),
+        "{} rows with 128 coarse pairs, {} with the config's 32",
+        rows(&dump_more),
+        rows(&dump)
+    );
+    let zero = glass(&[
+        "eval",
+        "--weights",
+        weights.to_str().unwrap(),
+        "--data",
+        &data,
+        "--coarse-correspondences",
+        "0",
+    ]);
+    assert_eq!(zero.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&zero.stderr).contains("--coarse-correspondences 0"));
+
     // The modality figure of the first test pair.
     let picture = dir.path().join("features.png");
     let viz = ok(&glass(&[
