@@ -6,9 +6,8 @@
 #    split (walks 1-2 train, walk 3 val) -> one benchmark at 5 cm voxels (468 train / 244 val pairs);
 # 2. 4 held-out rooms (seed 5000: scenes and seeds never used in training) and the real Red Kitchen
 #    frames 0-99 -> benchmarks prepared the same way;
-# 3. configs/demo-tiny-glass.toml (tiny-glass at 5 cm, centred features) and its baseline
-#    configs/demo-tiny.toml (LGE and GDC off)
-#    trained the same way, side by side, one libtorch thread each (--resume continues exactly);
+# 3. configs/demo-tiny-glass.toml (tiny-glass at 5 cm) and its baseline configs/demo-tiny.toml
+#    (LGE and GDC off) trained the same way, side by side, one libtorch thread each (--resume continues exactly);
 # 4. glass eval of both on every held-out pair and on the real pairs.
 # Every step resumes or is skipped when its output exists, so a rerun continues.
 set -euo pipefail
@@ -58,21 +57,21 @@ fi
 "$GLASS" prepare 7scenes --raw "$WORK/real-raw" --out "$WORK/p5-real" "${PREP[@]}"
 
 train() {
-    local config="$1" out="$WORK/c5-$1"
+    local config="$1" out="$WORK/d5-$1"
     local resume=()
     [ -f "$out/train_state.safetensors" ] && resume=(--resume)
     "$GLASS" train --config "configs/demo-$config.toml" --data "$WORK/p5-train" --out "$out" \
         --epochs "$EPOCHS" --lr 1e-3 --threads 1 --max-val-pairs 60 "${resume[@]}"
 }
-train tiny-glass > "$WORK/c5-tiny-glass.log" 2>&1 &
-train tiny > "$WORK/c5-tiny.log" 2>&1 &
+train tiny-glass > "$WORK/d5-tiny-glass.log" 2>&1 &
+train tiny > "$WORK/d5-tiny.log" 2>&1 &
 wait
 
 for config in tiny-glass tiny; do
-    w="$WORK/c5-$config/last.safetensors"
+    w="$WORK/d5-$config/last.safetensors"
     "$GLASS" eval --weights "$w" --data "$WORK/p5-heldout" --split all \
         --json "$WORK/eval-heldout-$config.json" | tee "$WORK/eval-heldout-$config.md"
     "$GLASS" eval --weights "$w" --data "$WORK/p5-real" --split all \
         --json "$WORK/eval-real-$config.json" | tee "$WORK/eval-real-$config.md"
 done
-echo "bundle: cp $WORK/c5-tiny-glass/last.safetensors crates/glass/assets/demo-tiny-glass.safetensors"
+echo "bundle: cp $WORK/d5-tiny-glass/last.safetensors crates/glass/assets/demo-tiny-glass.safetensors"

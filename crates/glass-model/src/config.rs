@@ -31,10 +31,10 @@ pub struct MatrConfig {
 pub struct ModelConfig {
     /// Subtract each sample's mean over its nodes (pixels) from every feature set before the L2
     /// normalisation (coarse and fine, image and points). Not in 2D3D-MATR or GLASS (absent =
-    /// off): a training aid for small models, whose features start nearly constant per modality
-    /// and sit for hundreds of steps on the circle losses' collapsed plateau (the test
-    /// `tiny_centred_features_remove_the_modality_mean` prints the first, and
-    /// `scripts/overfit-centering.sh` the second).
+    /// off): small models' features start nearly constant per modality (the test
+    /// `tiny_centred_features_remove_the_modality_mean` prints it) and sit for hundreds of steps
+    /// on the circle losses' collapsed plateau. Centred, one pair is fitted ~3x faster
+    /// (`scripts/overfit-centering.sh`), but the demo model trained worse with it (README).
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub center_features: bool,
     /// ResNet-FPN image backbone.

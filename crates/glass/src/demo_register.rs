@@ -29,7 +29,8 @@ pub fn bundled_weights() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/demo-tiny-glass.safetensors")
 }
 
-/// Seed of the demo's room: far from the seeds of the training rooms (1000..1011).
+/// Seed of the demo's room: not a seed of the training rooms (1000, 2000) or the held-out ones
+/// (5000) of `scripts/demo-weights.sh`.
 pub const DEMO_SCENE_SEED: u64 = 424_242;
 
 /// What the learned demo measured.
