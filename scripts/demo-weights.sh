@@ -19,8 +19,7 @@ glass_need_torch
 WORK="${1:-runs}"
 EPOCHS="${2:-14}"
 SHARED="${GLASS_SHARED_DIR:-$ROOT/../shared}"
-cargo build --release -p glass
-GLASS="$ROOT/target/release/glass"
+glass_need_release_binary
 # The demo config's stage-0 voxel, and the radius within which a pixel and a point overlap.
 PREP=(--voxel-m 0.05 --overlap-tolerance-m 0.075)
 mkdir -p "$WORK"

@@ -42,3 +42,11 @@ glass_need_torch() {
     torch_lib="$("$py" -c 'import os, torch; print(os.path.join(os.path.dirname(torch.__file__), "lib"))')"
     export LD_LIBRARY_PATH="$torch_lib${LD_LIBRARY_PATH:+:$LD_LIBRARY_PATH}"
 }
+
+# Builds the release `glass` (after glass_need_rust and glass_need_torch) and sets GLASS to it.
+glass_need_release_binary() {
+    local root
+    root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+    cargo build --release -p glass --manifest-path "$root/Cargo.toml" || return
+    GLASS="$root/target/release/glass"
+}

@@ -10,8 +10,7 @@ cd "$ROOT"
 source scripts/env.sh
 glass_need_rust
 glass_need_torch
-cargo build --release -p glass
-GLASS="$ROOT/target/release/glass"
+glass_need_release_binary
 WORK="${1:-$(mktemp -d)}"
 mkdir -p "$WORK"
 # One clean room, one walk of 50 frames: two fragments, one pair (overlap 0.87).

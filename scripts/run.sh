@@ -30,13 +30,13 @@ cmd="${1:-}"
 case "$cmd" in
     demo)
         setup
-        cargo build --release -p glass
-        exec "$ROOT/target/release/glass" demo "$@"
+        glass_need_release_binary
+        exec "$GLASS" demo "$@"
         ;;
     glass)
         setup
-        cargo build --release -p glass
-        exec "$ROOT/target/release/glass" "$@"
+        glass_need_release_binary
+        exec "$GLASS" "$@"
         ;;
     test)
         setup

@@ -780,6 +780,12 @@ fn eval_train_and_viz_features_reject_a_broken_benchmark() {
         &["typo.toml", "lerning_rate"],
     );
     assert_no_output(&reports);
+    assert_fails(
+        &args(&train(&data, "tiny"), &["--max-val-pairs", "0"]),
+        2,
+        &["--max-val-pairs 0", ">= 1"],
+    );
+    assert_no_output(&reports);
 }
 
 #[test]

@@ -61,13 +61,19 @@ fn eval_prints_the_tables_and_writes_the_reports() {
     assert!(all.starts_with("3 pairs of split all"), "{all}");
 
     // More coarse patch pairs than the weights' config keeps: never fewer correspondences.
+    let eval_with = |extra: &[&str]| {
+        let mut args = vec![
+            "eval",
+            "--weights",
+            weights.to_str().unwrap(),
+            "--data",
+            &data,
+        ];
+        args.extend_from_slice(extra);
+        glass(&args)
+    };
     let dump_more = dir.path().join("matches-more");
-    ok(&glass(&[
-        "eval",
-        "--weights",
-        weights.to_str().unwrap(),
-        "--data",
-        &data,
+    ok(&eval_with(&[
         "--split",
         "test",
         "--max-pairs",
@@ -89,15 +95,7 @@ fn eval_prints_the_tables_and_writes_the_reports() {
         rows(&dump_more),
         rows(&dump)
     );
-    let zero = glass(&[
-        "eval",
-        "--weights",
-        weights.to_str().unwrap(),
-        "--data",
-        &data,
-        "--coarse-correspondences",
-        "0",
-    ]);
+    let zero = eval_with(&["--coarse-correspondences", "0"]);
     assert_eq!(zero.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&zero.stderr).contains("--coarse-correspondences 0"));
 
