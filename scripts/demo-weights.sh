@@ -1,23 +1,23 @@
 #!/usr/bin/env bash
 # How the bundled demo weights (crates/glass/assets/demo-tiny-glass.safetensors) and the README's
 # miniature ablation table are made, on a CPU machine:
-#   bash scripts/demo-weights.sh [WORK_DIR] [EPOCHS]     (default runs/, 14 epochs)
+#   bash scripts/demo-weights.sh [WORK_DIR] [EPOCHS]     (default runs/, 20 epochs)
 # 1. 28 training rooms (12 of seed 1000, 16 of seed 2000), all three walks of each in the train
 #    split (walks 1-2 train, walk 3 val) -> one benchmark at 5 cm voxels (468 train / 244 val pairs);
 # 2. 4 held-out rooms (seed 5000: scenes and seeds never used in training) and the real Red Kitchen
 #    frames 0-99 -> benchmarks prepared the same way;
 # 3. configs/demo-tiny-glass.toml (tiny-glass at 5 cm) and its baseline configs/demo-tiny.toml
-#    (LGE and GDC off) trained the same way, side by side, one libtorch thread each (--resume continues exactly);
-# 4. glass eval of both on every held-out pair and on the real pairs.
+#    (LGE and GDC off) trained the same way, side by side, one libtorch thread each (--resume
+#    continues exactly), keeping every epoch's weights (--keep-epochs);
+# 4. glass eval of both at the last epoch on every held-out pair and on the real pairs
+#    (scripts/ablation-eval.sh, which also compares the runs at an earlier epoch).
 # Every step resumes or is skipped when its output exists, so a rerun continues.
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$ROOT"
 source scripts/env.sh
-glass_need_rust
-glass_need_torch
 WORK="${1:-runs}"
-EPOCHS="${2:-14}"
+EPOCHS="${2:-20}"
 SHARED="${GLASS_SHARED_DIR:-$ROOT/../shared}"
 glass_need_release_binary
 # The demo config's stage-0 voxel, and the radius within which a pixel and a point overlap.
@@ -60,17 +60,11 @@ train() {
     local resume=()
     [ -f "$out/train_state.safetensors" ] && resume=(--resume)
     "$GLASS" train --config "configs/demo-$config.toml" --data "$WORK/p5-train" --out "$out" \
-        --epochs "$EPOCHS" --lr 1e-3 --threads 1 --max-val-pairs 60 "${resume[@]}"
+        --epochs "$EPOCHS" --lr 1e-3 --threads 1 --max-val-pairs 60 --keep-epochs "${resume[@]}"
 }
 train tiny-glass > "$WORK/d5-tiny-glass.log" 2>&1 &
 train tiny > "$WORK/d5-tiny.log" 2>&1 &
 wait
 
-for config in tiny-glass tiny; do
-    w="$WORK/d5-$config/last.safetensors"
-    "$GLASS" eval --weights "$w" --data "$WORK/p5-heldout" --split all \
-        --json "$WORK/eval-heldout-$config.json" | tee "$WORK/eval-heldout-$config.md"
-    "$GLASS" eval --weights "$w" --data "$WORK/p5-real" --split all \
-        --json "$WORK/eval-real-$config.json" | tee "$WORK/eval-real-$config.md"
-done
+bash scripts/ablation-eval.sh "$WORK" "$EPOCHS"
 echo "bundle: cp $WORK/d5-tiny-glass/last.safetensors crates/glass/assets/demo-tiny-glass.safetensors"

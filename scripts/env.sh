@@ -43,8 +43,9 @@ glass_need_torch() {
     export LD_LIBRARY_PATH="$torch_lib${LD_LIBRARY_PATH:+:$LD_LIBRARY_PATH}"
 }
 
-# Builds the release `glass` (after glass_need_rust and glass_need_torch) and sets GLASS to it.
+# Builds the release `glass` (with glass_need_rust and glass_need_torch first) and sets GLASS to it.
 glass_need_release_binary() {
+    glass_need_rust && glass_need_torch || return
     local root
     root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
     cargo build --release -p glass --manifest-path "$root/Cargo.toml" || return

@@ -8,8 +8,6 @@ set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$ROOT"
 source scripts/env.sh
-glass_need_rust
-glass_need_torch
 glass_need_release_binary
 WORK="${1:-$(mktemp -d)}"
 mkdir -p "$WORK"

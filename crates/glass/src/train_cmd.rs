@@ -5,7 +5,9 @@
 //! - `last.safetensors`: the weights with the config embedded (`glass_model::checkpoint`);
 //! - `train_state.safetensors`: the Adam moments and steps, the finished epochs, the seed;
 //! - `log.csv`: one row per epoch (step, lr, mean train losses per term, val loss, seconds);
-//! - `loss.png`: the loss curves; `config.toml`: the config.
+//! - `loss.png`: the loss curves; `config.toml`: the config;
+//! - with `--keep-epochs`, `epoch-NNN.safetensors`: a copy of that epoch's `last.safetensors`,
+//!   so that runs can be compared at the same epoch (the ablation tables).
 //!
 //! `--resume` continues from RUN_DIR and gives the same losses as an uninterrupted run: the
 //! pair order depends on (seed, epoch) only, every sample's random choices on (seed, epoch,
@@ -108,6 +110,10 @@ pub struct TrainArgs {
     /// No augmentation of the training clouds.
     #[arg(long)]
     pub no_augment: bool,
+    /// Also keep each epoch's weights as RUN_DIR/epoch-NNN.safetensors (a copy of that epoch's
+    /// last.safetensors), to compare runs at the same epoch.
+    #[arg(long)]
+    pub keep_epochs: bool,
     /// Start afresh in a non-empty RUN_DIR (its run files are replaced).
     #[arg(long)]
     pub force: bool,
@@ -122,6 +128,18 @@ const PLOT: &str = "loss.png";
 /// Format tag of the train state (on top of the optimiser's).
 const STATE_FORMAT: &str = "glass-train/1";
 const DEFAULT_SEED: u64 = 7351;
+
+/// The name of the weights kept after `epoch` (1-based) with `--keep-epochs`.
+fn epoch_checkpoint(epoch: usize) -> String {
+    format!("epoch-{epoch:03}.safetensors")
+}
+
+/// Whether `name` is a weights file of `--keep-epochs` ([`epoch_checkpoint`]).
+fn is_epoch_checkpoint(name: &str) -> bool {
+    name.strip_prefix("epoch-")
+        .and_then(|rest| rest.strip_suffix(".safetensors"))
+        .is_some_and(|n| !n.is_empty() && n.bytes().all(|b| b.is_ascii_digit()))
+}
 
 fn bad(message: impl Into<String>) -> anyhow::Error {
     anyhow::Error::new(BadInput(message.into()))
@@ -254,12 +272,21 @@ fn read_state(out: &Path, device: Device) -> Result<Resumed> {
     })
 }
 
-/// The files of a finished run folder that a fresh run (--force) replaces.
+/// The files of a finished run folder that a fresh run (--force) replaces, the epochs kept by
+/// `--keep-epochs` included (they would mix with the new run's).
 fn clear_run_files(out: &Path) -> Result<()> {
     for name in [LAST, STATE, LOG, CONFIG, PLOT] {
         let p = out.join(name);
         if p.exists() {
             std::fs::remove_file(&p).with_context(|| format!("removing {}", p.display()))?;
+        }
+    }
+    let entries = std::fs::read_dir(out).with_context(|| format!("reading {}", out.display()))?;
+    for entry in entries {
+        let entry = entry.with_context(|| format!("reading {}", out.display()))?;
+        if is_epoch_checkpoint(&entry.file_name().to_string_lossy()) && entry.path().is_file() {
+            std::fs::remove_file(entry.path())
+                .with_context(|| format!("removing {}", entry.path().display()))?;
         }
     }
     remove_scratch(out)
@@ -556,6 +583,12 @@ pub fn run(args: &TrainArgs) -> Result<()> {
             .with_context(|| format!("renaming {} into place", pending_last()))?;
         rows.push(row.clone());
         write_log(out, &rows)?;
+        if args.keep_epochs {
+            let last = out.join(LAST);
+            let bytes =
+                std::fs::read(&last).with_context(|| format!("reading {}", last.display()))?;
+            glass_data::io::write_atomic(out.join(epoch_checkpoint(epoch + 1)), &bytes)?;
+        }
         let t = &row.train;
         println!(
             "epoch {}/{}: loss {:.5} (coarse {:.5}, fine {:.5}, normal {:.5}, consistency \
@@ -596,7 +629,44 @@ fn evenly_spaced<T>(items: Vec<T>, max: usize) -> Vec<T> {
 
 #[cfg(test)]
 mod tests {
-    use super::evenly_spaced;
+    use super::{clear_run_files, epoch_checkpoint, evenly_spaced, is_epoch_checkpoint};
+
+    #[test]
+    fn a_fresh_run_removes_the_old_runs_files_and_kept_epochs_only() {
+        let dir = tempfile::tempdir().unwrap();
+        let run_files = [
+            "last.safetensors",
+            "log.csv",
+            "epoch-001.safetensors",
+            "epoch-002.safetensors",
+        ];
+        let other = ["notes.txt", "epoch-best.safetensors"];
+        for name in run_files.iter().chain(&other) {
+            std::fs::write(dir.path().join(name), b"x").unwrap();
+        }
+        clear_run_files(dir.path()).unwrap();
+        for name in run_files {
+            assert!(!dir.path().join(name).exists(), "{name}");
+        }
+        for name in other {
+            assert!(dir.path().join(name).exists(), "{name}");
+        }
+    }
+
+    #[test]
+    fn epoch_checkpoints_are_named_by_their_epoch_and_recognised() {
+        assert_eq!(epoch_checkpoint(7), "epoch-007.safetensors");
+        assert_eq!(epoch_checkpoint(1234), "epoch-1234.safetensors");
+        assert!(is_epoch_checkpoint(&epoch_checkpoint(12)));
+        for other in [
+            "last.safetensors",
+            "epoch-.safetensors",
+            "epoch-1a.safetensors",
+            "epoch-001.safetensors.tmp",
+        ] {
+            assert!(!is_epoch_checkpoint(other), "{other}");
+        }
+    }
 
     #[test]
     fn evenly_spaced_keeps_all_or_spreads_the_choice() {

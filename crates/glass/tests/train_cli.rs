@@ -84,7 +84,7 @@ fn train_resume_gives_the_losses_and_weights_of_a_straight_run() {
         stdout
     };
     let straight = dir.path().join("straight");
-    train(&straight, "2", &["--config", "tiny-glass"]);
+    train(&straight, "2", &["--config", "tiny-glass", "--keep-epochs"]);
     let resumed = dir.path().join("resumed");
     train(&resumed, "1", &["--config", "tiny-glass"]);
     assert_eq!(log_rows(&resumed).len(), 1);
@@ -116,6 +116,23 @@ fn train_resume_gives_the_losses_and_weights_of_a_straight_run() {
     for name in ["config.toml", "loss.png"] {
         assert!(resumed.join(name).is_file(), "{name}");
     }
+    // --keep-epochs kept both epochs' weights: the second is the last checkpoint, the first
+    // differs from it; without the flag none are kept.
+    assert_same_tensors(
+        &straight.join("epoch-002.safetensors"),
+        &straight.join("last.safetensors"),
+    );
+    let first = read_tensor_file(&straight.join("epoch-001.safetensors"))
+        .unwrap()
+        .tensors;
+    let last = read_tensor_file(&straight.join("last.safetensors"))
+        .unwrap()
+        .tensors;
+    assert!(
+        first.iter().any(|(name, t)| !t.equal(&last[name])),
+        "epoch 1's weights equal epoch 2's"
+    );
+    assert!(!resumed.join("epoch-001.safetensors").exists());
     // A diverging third epoch (lr 1e30) stops with exit code 1 naming the epoch and the pair,
     // and leaves the files of epoch 2 as they were.
     let diverged = dir.path().join("diverged");
