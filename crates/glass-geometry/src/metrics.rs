@@ -29,7 +29,7 @@ use crate::camera::{DepthMap, Intrinsics, Pixel};
 use crate::pnp::CloudPoint;
 use crate::se3::Se3;
 
-pub use report::{EvaluationReport, SceneMetrics};
+pub use report::{EvaluationReport, FixedPoseBaseline, SceneMetrics};
 
 /// IR: a correspondence is an inlier when its 3D distance under the ground truth is below this.
 pub const INLIER_DISTANCE_M: f64 = 0.05;

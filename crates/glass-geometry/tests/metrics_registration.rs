@@ -4,8 +4,8 @@ use glass_geometry::metrics::{
     back_project_pixels, euler_xzy_extrinsic_deg, inlier_ratio, is_feature_match,
     patch_inlier_ratio_gt_membership, patch_inlier_ratio_min_overlap, registration_rmse_m,
     relative_rotation_error_deg, relative_rotation_error_euler_sum_deg,
-    relative_translation_error_m, EvaluationReport, PairMetrics, PatchInlierRatios,
-    PatchPairOverlap, RegistrationErrors, INLIER_DISTANCE_M, PATCH_MIN_OVERLAP,
+    relative_translation_error_m, EvaluationReport, FixedPoseBaseline, PairMetrics,
+    PatchInlierRatios, PatchPairOverlap, RegistrationErrors, INLIER_DISTANCE_M, PATCH_MIN_OVERLAP,
 };
 use glass_geometry::{DepthMap, Intrinsics, Pixel, Se3};
 use nalgebra::{Rotation3, Vector3};
@@ -246,4 +246,21 @@ fn report_without_registered_pairs_shows_dashes() {
     assert!(report.to_markdown().contains("| RTE mean (m) | - | - |"));
     assert!(report.to_csv().lines().nth(1).unwrap().ends_with(",,"));
     assert!(report.to_json().contains("\"rte_median_m\": null"));
+}
+
+#[test]
+fn fixed_pose_baseline_takes_medians_over_every_pair() {
+    // The identity scored on three pairs: one within the 0.1 m RMSE, two not.
+    let e = |rmse_m, rre_deg, rte_m| RegistrationErrors {
+        rmse_m,
+        rre_deg,
+        rre_euler_sum_deg: rre_deg,
+        rte_m,
+    };
+    let b =
+        FixedPoseBaseline::of(&[e(0.05, 2.0, 0.04), e(0.3, 10.0, 0.2), e(0.5, 30.0, 0.6)]).unwrap();
+    assert_eq!(b.pairs, 3);
+    assert!((b.registration_recall - 1.0 / 3.0).abs() < 1e-12);
+    assert_eq!((b.rre_median_deg, b.rte_median_m), (10.0, 0.2));
+    assert!(FixedPoseBaseline::of(&[]).is_none());
 }

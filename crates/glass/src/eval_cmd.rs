@@ -1,6 +1,8 @@
 //! `glass eval`: the network and PnP-RANSAC on every pair of a prepared benchmark split, with
 //! the paper's per-scene tables (PIR, IR, FMR, RR, RRE / RTE mean and median) as markdown, and
-//! the same as JSON and CSV; optionally every pair's correspondences.
+//! the same as JSON and CSV; optionally every pair's correspondences. Beside them, what the
+//! identity pose would score on the same pairs: benchmarks whose fragments are in a nearby
+//! camera's frame (7-Scenes, `glass synth`) start close to it, and a matcher has to beat it.
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -8,8 +10,11 @@ use std::time::Instant;
 use anyhow::{Context, Result};
 use glass_data::io::{write_atomic, write_png_rgb};
 use glass_data::matr::{MatrBenchmark, MatrPair};
-use glass_geometry::metrics::{EvaluationReport, PairMetrics};
+use glass_geometry::metrics::{
+    EvaluationReport, FixedPoseBaseline, PairMetrics, RegistrationErrors,
+};
 use glass_geometry::pnp::PnpRansacOptions;
+use glass_geometry::Se3;
 use glass_model::{checkpoint, Matr};
 use indicatif::{ProgressBar, ProgressStyle};
 
@@ -71,6 +76,8 @@ pub struct EvalArgs {
 pub struct Evaluation {
     pub report: EvaluationReport,
     pub pairs: Vec<PairMetrics>,
+    /// The identity pose's scores on the same pairs.
+    pub identity: FixedPoseBaseline,
     pub seconds: f64,
     /// Mean seconds per pair in the network and in PnP-RANSAC.
     pub network_s: f64,
@@ -146,12 +153,18 @@ pub fn evaluate(
         ..SampleOptions::default()
     };
     let mut metrics = Vec::with_capacity(pairs.len());
+    let mut identity_errors = Vec::with_capacity(pairs.len());
     let (mut network_s, mut pnp_s) = (0.0, 0.0);
     for (i, pair) in pairs.iter().enumerate() {
         let sample = build_sample(bench, pair, model.config(), &options, seed, device)?;
         let registration = register(model, &sample.input, &sample.intrinsics, pnp)?;
         network_s += registration.network_s;
         pnp_s += registration.pnp_s;
+        identity_errors.push(RegistrationErrors::compute(
+            &sample.cloud,
+            &sample.cloud_to_camera,
+            &Se3::identity(),
+        ));
         let overlaps = patch_overlaps(&sample.targets.coarse)?;
         let m = pair_metrics(
             &registration,
@@ -190,11 +203,21 @@ pub fn evaluate(
     bar.finish_and_clear();
     Ok(Evaluation {
         report: EvaluationReport::from_pairs(&metrics),
+        identity: FixedPoseBaseline::of(&identity_errors).expect("at least one pair"),
         network_s: network_s / metrics.len() as f64,
         pnp_s: pnp_s / metrics.len() as f64,
         pairs: metrics,
         seconds: start.elapsed().as_secs_f64(),
     })
+}
+
+/// The report's JSON (`scenes`, `mean`) with the identity pose's scores as `identity_pose`.
+fn report_json(eval: &Evaluation) -> String {
+    let mut json =
+        serde_json::to_value(&eval.report).expect("the report holds numbers and strings");
+    json["identity_pose"] =
+        serde_json::to_value(eval.identity).expect("the baseline holds numbers");
+    serde_json::to_string_pretty(&json).expect("a JSON value")
 }
 
 pub fn run(args: &EvalArgs) -> Result<()> {
@@ -236,8 +259,16 @@ pub fn run(args: &EvalArgs) -> Result<()> {
         eval.pnp_s * 1e3
     );
     println!("{}", eval.report.to_markdown());
+    let id = &eval.identity;
+    println!(
+        "The identity pose (the cloud's frame taken as the camera's) on the same pairs: RR \
+         {:.1} %, RRE median {:.1} deg, RTE median {:.3} m.",
+        100.0 * id.registration_recall,
+        id.rre_median_deg,
+        id.rte_median_m
+    );
     if let Some(path) = &args.json {
-        write_atomic(path, eval.report.to_json().as_bytes())?;
+        write_atomic(path, report_json(&eval).as_bytes())?;
     }
     if let Some(path) = &args.csv {
         write_atomic(path, eval.report.to_csv().as_bytes())?;

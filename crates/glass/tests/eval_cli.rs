@@ -39,6 +39,32 @@ fn eval_prints_the_tables_and_writes_the_reports() {
     let report: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     assert!(report.is_object());
+    // The identity pose's errors are those of the ground-truth transforms themselves (no
+    // augmentation in eval): their median over the 2 pairs.
+    assert!(stdout.contains("The identity pose"), "{stdout}");
+    let identity = &report["identity_pose"];
+    assert_eq!(identity["pairs"], 2, "{identity}");
+    let bench = glass_data::matr::MatrBenchmark::open(std::path::Path::new(&data)).unwrap();
+    let truth = bench.read_split("test").unwrap();
+    let none = glass_geometry::Se3::identity();
+    let half_sum = |f: &dyn Fn(&glass_geometry::Se3) -> f64| {
+        (f(&truth[0].cloud_to_image) + f(&truth[1].cloud_to_image)) / 2.0
+    };
+    let rre = half_sum(&|t| glass_geometry::metrics::relative_rotation_error_deg(t, &none));
+    let rte = half_sum(&|t| glass_geometry::metrics::relative_translation_error_m(t, &none));
+    let got = |k: &str| identity[k].as_f64().unwrap();
+    assert!(
+        (got("rre_median_deg") - rre).abs() < 1e-6,
+        "{identity} vs {rre}"
+    );
+    assert!(
+        (got("rte_median_m") - rte).abs() < 1e-6,
+        "{identity} vs {rte}"
+    );
+    assert!(
+        rre > 0.0 && rte > 0.0,
+        "the test pairs are not at the identity"
+    );
     assert!(std::fs::read_to_string(&csv).unwrap().lines().count() >= 2);
     let dumps = std::fs::read_dir(&dump).unwrap().count();
     assert_eq!(dumps, 4, "one correspondence file and one picture per pair");

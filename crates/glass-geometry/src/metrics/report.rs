@@ -10,7 +10,7 @@ use std::fmt::Write as _;
 
 use serde::{Deserialize, Serialize};
 
-use super::PairMetrics;
+use super::{PairMetrics, RegistrationErrors};
 
 /// The aggregated metrics of one scene (or of the macro average). Ratios are in [0, 1];
 /// `None` where nothing was measured (no pair with patch data, no registered pair).
@@ -131,6 +131,33 @@ fn median(mut values: Vec<f64>) -> Option<f64> {
     } else {
         0.5 * (values[n / 2 - 1] + values[n / 2])
     })
+}
+
+/// What one fixed pose scores over all pairs (for the identity: the fragment's frame taken as
+/// the camera's, which benchmarks built from nearby RGB-D frames come close to): the bar a
+/// matcher has to clear. Medians are over every pair, registered or not.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct FixedPoseBaseline {
+    pub pairs: usize,
+    /// RR in [0, 1] (RMSE < 0.1 m).
+    pub registration_recall: f64,
+    pub rre_median_deg: f64,
+    pub rte_median_m: f64,
+}
+
+impl FixedPoseBaseline {
+    /// The baseline of the per-pair errors of the fixed pose, `None` without pairs.
+    pub fn of(errors: &[RegistrationErrors]) -> Option<Self> {
+        let rre = median(errors.iter().map(|e| e.rre_deg).collect())?;
+        let rte = median(errors.iter().map(|e| e.rte_m).collect())?;
+        let registered = errors.iter().filter(|e| e.is_registered()).count();
+        Some(Self {
+            pairs: errors.len(),
+            registration_recall: registered as f64 / errors.len() as f64,
+            rre_median_deg: rre,
+            rte_median_m: rte,
+        })
+    }
 }
 
 /// Per-scene metrics (scenes in name order) and their macro average.
