@@ -7,7 +7,8 @@
 //! - `log.csv`: one row per epoch (step, lr, mean train losses per term, val loss, seconds);
 //! - `loss.png`: the loss curves; `config.toml`: the config;
 //! - with `--keep-epochs`, `epoch-NNN.safetensors`: a copy of that epoch's `last.safetensors`,
-//!   so that runs can be compared at the same epoch (the ablation tables).
+//!   so that runs can be compared at the same epoch (the ablation tables); a fresh run also
+//!   keeps its initial weights as `epoch-000.safetensors`.
 //!
 //! `--resume` continues from RUN_DIR and gives the same losses as an uninterrupted run: the
 //! pair order depends on (seed, epoch) only, every sample's random choices on (seed, epoch,
@@ -111,7 +112,8 @@ pub struct TrainArgs {
     #[arg(long)]
     pub no_augment: bool,
     /// Also keep each epoch's weights as RUN_DIR/epoch-NNN.safetensors (a copy of that epoch's
-    /// last.safetensors), to compare runs at the same epoch.
+    /// last.safetensors; epoch-000 holds the initial weights of a fresh run), to compare runs at
+    /// the same epoch.
     #[arg(long)]
     pub keep_epochs: bool,
     /// Start afresh in a non-empty RUN_DIR (its run files are replaced).
@@ -455,6 +457,13 @@ pub fn run(args: &TrainArgs) -> Result<()> {
         }
         let seed = args.seed.unwrap_or(DEFAULT_SEED);
         model = Matr::new(&config, device, seed)?;
+        if args.keep_epochs {
+            // Epoch 0 of a learning curve: the initial weights.
+            std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+            write_safetensors(out, &epoch_checkpoint(0), |p| {
+                Ok(checkpoint::save(&model, p)?)
+            })?;
+        }
         (Adam::new(args.lr, args.weight_decay), 0, 0, seed)
     };
     // Rows of epochs that a crash left behind the state are dropped; the state's own row is

@@ -116,8 +116,9 @@ fn train_resume_gives_the_losses_and_weights_of_a_straight_run() {
     for name in ["config.toml", "loss.png"] {
         assert!(resumed.join(name).is_file(), "{name}");
     }
-    // --keep-epochs kept both epochs' weights: the second is the last checkpoint, the first
-    // differs from it; without the flag none are kept.
+    // --keep-epochs kept the initial weights and both epochs' weights: the second is the last
+    // checkpoint, the first differs from it, the initial ones are those of the seed; without the
+    // flag none are kept.
     assert_same_tensors(
         &straight.join("epoch-002.safetensors"),
         &straight.join("last.safetensors"),
@@ -132,6 +133,9 @@ fn train_resume_gives_the_losses_and_weights_of_a_straight_run() {
         first.iter().any(|(name, t)| !t.equal(&last[name])),
         "epoch 1's weights equal epoch 2's"
     );
+    let initial = dir.path().join("initial.safetensors");
+    common::random_weights(&initial, "tiny-glass", 3);
+    assert_same_tensors(&straight.join("epoch-000.safetensors"), &initial);
     assert!(!resumed.join("epoch-001.safetensors").exists());
     // A diverging third epoch (lr 1e30) stops with exit code 1 naming the epoch and the pair,
     // and leaves the files of epoch 2 as they were.
