@@ -4,7 +4,7 @@
 # held-out synthetic pair (runs/p5-heldout) and every real Red Kitchen pair (runs/p5-real); all
 # of them made by scripts/demo-weights.sh, whose runs keep each epoch's weights.
 #   bash scripts/ablation-eval.sh [WORK_DIR] [EPOCH]   (default runs/, the last epoch both have)
-# Writes WORK_DIR/evals/d5-<model>-e<EPOCH>-{heldout,real}.{md,json} and prints the tables.
+# GLASS_DEVICE=cuda runs the network on a GPU. Writes WORK_DIR/evals/d5-<model>-e<EPOCH>-{heldout,real}.{md,json} and prints the tables.
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$ROOT"
@@ -28,6 +28,7 @@ for model in tiny-glass tiny; do
     for set in heldout real; do
         name="$WORK/evals/d5-$model-e$EPOCH-$set"
         "$GLASS" eval --weights "$weights" --data "$WORK/p5-$set" --split all --json "$name.json" \
+            --device "${GLASS_DEVICE:-cpu}" \
             > "$name.md"
         echo "## $model after $EPOCH epochs, $set pairs"
         cat "$name.md"

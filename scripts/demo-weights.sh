@@ -2,6 +2,7 @@
 # How the bundled demo weights (crates/glass/assets/demo-tiny-glass.safetensors) and the README's
 # miniature ablation table are made, on a CPU machine:
 #   bash scripts/demo-weights.sh [WORK_DIR] [EPOCHS]     (default runs/, 20 epochs)
+#   GLASS_DEVICE=cuda bash scripts/demo-weights.sh        (train and evaluate on a GPU)
 # 1. 28 training rooms (12 of seed 1000, 16 of seed 2000), all three walks of each in the train
 #    split (walks 1-2 train, walk 3 val) -> one benchmark at 5 cm voxels (468 train / 244 val pairs);
 # 2. 4 held-out rooms (seed 5000: scenes and seeds never used in training) and the real Red Kitchen
@@ -60,7 +61,8 @@ train() {
     local resume=()
     [ -f "$out/train_state.safetensors" ] && resume=(--resume)
     "$GLASS" train --config "configs/demo-$config.toml" --data "$WORK/p5-train" --out "$out" \
-        --epochs "$EPOCHS" --lr 1e-3 --threads 1 --max-val-pairs 60 --keep-epochs "${resume[@]}"
+        --epochs "$EPOCHS" --lr 1e-3 --threads 1 --max-val-pairs 60 --keep-epochs \
+        --device "${GLASS_DEVICE:-cpu}" "${resume[@]}"
 }
 train tiny-glass > "$WORK/d5-tiny-glass.log" 2>&1 &
 train tiny > "$WORK/d5-tiny.log" 2>&1 &
