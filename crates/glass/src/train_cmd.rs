@@ -208,11 +208,15 @@ fn is_scratch(name: &str) -> bool {
 /// Removes what an interrupted save leaves: `.NAME.tmp` scratch files, the temporary files of
 /// atomic writes (`.tmp*`), and a pending checkpoint that no state names.
 fn remove_scratch(out: &Path) -> Result<()> {
+    remove_files_named(out, is_scratch)
+}
+
+/// Removes the files of `out` whose name satisfies `pick`.
+fn remove_files_named(out: &Path, pick: impl Fn(&str) -> bool) -> Result<()> {
     let entries = std::fs::read_dir(out).with_context(|| format!("reading {}", out.display()))?;
     for entry in entries {
         let entry = entry.with_context(|| format!("reading {}", out.display()))?;
-        let name = entry.file_name().to_string_lossy().into_owned();
-        if is_scratch(&name) && entry.path().is_file() {
+        if pick(&entry.file_name().to_string_lossy()) && entry.path().is_file() {
             std::fs::remove_file(entry.path())
                 .with_context(|| format!("removing {}", entry.path().display()))?;
         }
@@ -283,15 +287,7 @@ fn clear_run_files(out: &Path) -> Result<()> {
             std::fs::remove_file(&p).with_context(|| format!("removing {}", p.display()))?;
         }
     }
-    let entries = std::fs::read_dir(out).with_context(|| format!("reading {}", out.display()))?;
-    for entry in entries {
-        let entry = entry.with_context(|| format!("reading {}", out.display()))?;
-        if is_epoch_checkpoint(&entry.file_name().to_string_lossy()) && entry.path().is_file() {
-            std::fs::remove_file(entry.path())
-                .with_context(|| format!("removing {}", entry.path().display()))?;
-        }
-    }
-    remove_scratch(out)
+    remove_files_named(out, |name| is_scratch(name) || is_epoch_checkpoint(name))
 }
 
 fn progress_bar(len: u64, epoch: usize, epochs: usize) -> ProgressBar {
@@ -460,9 +456,7 @@ pub fn run(args: &TrainArgs) -> Result<()> {
         if args.keep_epochs {
             // Epoch 0 of a learning curve: the initial weights.
             std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
-            write_safetensors(out, &epoch_checkpoint(0), |p| {
-                Ok(checkpoint::save(&model, p)?)
-            })?;
+            checkpoint::save(&model, &out.join(epoch_checkpoint(0)))?;
         }
         (Adam::new(args.lr, args.weight_decay), 0, 0, seed)
     };
@@ -593,10 +587,7 @@ pub fn run(args: &TrainArgs) -> Result<()> {
         rows.push(row.clone());
         write_log(out, &rows)?;
         if args.keep_epochs {
-            let last = out.join(LAST);
-            let bytes =
-                std::fs::read(&last).with_context(|| format!("reading {}", last.display()))?;
-            glass_data::io::write_atomic(out.join(epoch_checkpoint(epoch + 1)), &bytes)?;
+            checkpoint::save(&model, &out.join(epoch_checkpoint(epoch + 1)))?;
         }
         let t = &row.train;
         println!(
