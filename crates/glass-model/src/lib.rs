@@ -24,9 +24,12 @@ pub mod loss;
 pub mod matching;
 pub mod model;
 pub mod ops;
+pub mod optim;
 pub mod patches;
 pub mod point_backbone;
 pub mod pyramid;
+pub mod reference;
+pub mod step;
 
 pub use config::MatrConfig;
 pub use error::{ModelError, Result};

@@ -43,6 +43,12 @@ pub fn matr_small_dir() -> PathBuf {
     shared_dir().join("data/reference/matr-small")
 }
 
+/// The 2D3D-MATR training-parity fixture (gradients, an Adam trajectory, one-pair curves of
+/// the matr-small model).
+pub fn matr_small_train_dir() -> PathBuf {
+    shared_dir().join("data/reference/matr-small-train")
+}
+
 /// Reads an .npy file of any shape.
 pub fn read_npy<T: ReadableElement>(path: impl AsRef<Path>) -> ArrayD<T> {
     let path = path.as_ref();

@@ -19,9 +19,9 @@ use serde::Serialize;
 use tch::Device;
 
 use crate::pictures::{projection_overlay, truth_match_picture};
-use crate::registration::register;
-use crate::train::sample::{build_sample, SampleOptions};
 use crate::BadInput;
+use glass_train::pipeline::register;
+use glass_train::sample::{build_sample, SampleOptions};
 
 /// The bundled weights: tiny-glass trained on `glass synth` rooms (see README, "Bundled
 /// weights"), looked up in the source tree the binary was built from.

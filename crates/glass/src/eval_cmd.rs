@@ -19,11 +19,11 @@ use glass_model::{checkpoint, Matr};
 use indicatif::{ProgressBar, ProgressStyle};
 
 use crate::pictures::truth_match_picture;
-use crate::registration::{
+use crate::BadInput;
+use glass_train::pipeline::{
     pair_metrics, patch_overlaps, pnp_options, register, PairTruth, Registration,
 };
-use crate::train::sample::{build_sample, SampleOptions};
-use crate::BadInput;
+use glass_train::sample::{build_sample, SampleOptions};
 
 #[derive(Debug, clap::Args)]
 pub struct EvalArgs {

@@ -14,9 +14,7 @@ mod pictures;
 mod prepare_cmd;
 mod pseudo_depth_cmd;
 mod register_cmd;
-mod registration;
 mod synth_cmd;
-mod train;
 mod train_cmd;
 mod viz_cmd;
 mod viz_features;
@@ -203,5 +201,8 @@ fn is_bad_input(err: &anyhow::Error) -> bool {
         cause.is::<BadInput>()
             || cause.is::<glass_geometry::GeometryError>()
             || cause.is::<glass_data::DataError>()
+            || cause
+                .downcast_ref::<glass_train::TrainError>()
+                .is_some_and(glass_train::TrainError::is_bad_input)
     })
 }

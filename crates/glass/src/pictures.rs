@@ -4,7 +4,7 @@
 use glass_geometry::{Intrinsics, Pixel, Se3};
 use image::{Rgb, RgbImage};
 
-use crate::registration::Correspondences;
+use glass_train::pipeline::Correspondences;
 
 /// Green: a match within this many pixels of its true projection (or a PnP inlier when the
 /// truth is unknown); red otherwise.

@@ -17,8 +17,8 @@ use rand_chacha::ChaCha8Rng;
 use tch::Device;
 
 use crate::pictures::{match_picture, projection_overlay, BAD_MATCH, GOOD_MATCH};
-use crate::registration::{network_image, network_input, pnp_options, register};
 use crate::BadInput;
+use glass_train::pipeline::{network_image, network_input, pnp_options, register};
 
 /// Fewer cloud points than this after voxelisation cannot fill the coarse nodes.
 const MIN_CLOUD_POINTS: usize = 100;

@@ -13,9 +13,9 @@ use rand_chacha::ChaCha8Rng;
 use tch::{Device, Kind, Tensor};
 
 use crate::embedding::{mmd2_rbf, tsne, TsneOptions};
-use crate::registration::to_cpu_vec;
-use crate::train::sample::{build_sample, SampleOptions};
 use crate::BadInput;
+use glass_train::pipeline::to_cpu_vec;
+use glass_train::sample::{build_sample, SampleOptions};
 
 /// Which features to embed.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]

@@ -6,7 +6,7 @@
 //!   compares equal; none of them records timings.
 //! - `glass train` (`tiny`, 3 epochs of 2 pairs, `--threads 1`): killed at a seeded random
 //!   moment after the first epoch's files exist, rerun with `--resume`. The checkpoint, the
-//!   train state, config.toml and loss.png are equal byte for byte; log.csv is equal except
+//!   train state, config.toml and curves.png are equal byte for byte; log.csv is equal except
 //!   for its `seconds` column (wall-clock time).
 
 use std::path::Path;

@@ -23,10 +23,7 @@ use glass_model::checkpoint::read_tensor_file;
 fn log_rows(run: &Path) -> Vec<String> {
     let text = std::fs::read_to_string(run.join("log.csv")).unwrap();
     let mut lines = text.lines();
-    assert_eq!(
-        lines.next(),
-        Some("epoch,step,lr,loss,coarse,fine,normal,consistency,val_loss,seconds")
-    );
+    assert_eq!(lines.next(), Some(glass_train::log::LOG_HEADER));
     lines
         .map(|l| l.rsplit_once(',').unwrap().0.to_string())
         .collect()
@@ -101,9 +98,14 @@ fn train_resume_gives_the_losses_and_weights_of_a_straight_run() {
             .filter(|f| !f.is_empty())
             .map(|f| f.parse().unwrap())
             .collect();
-        assert_eq!(fields.len(), 6, "5 train terms and the val loss: {row}");
+        assert_eq!(
+            fields.len(),
+            10,
+            "5 train terms, the val loss, PIR, IR, FMR, RR: {row}"
+        );
         assert!(fields.iter().all(|x| x.is_finite()), "{row}");
         assert!(fields[0] > 0.0 && fields[5] > 0.0, "{row}");
+        assert!(fields[6..].iter().all(|m| (0.0..=1.0).contains(m)), "{row}");
     }
     assert_same_tensors(
         &straight.join("last.safetensors"),
@@ -113,7 +115,7 @@ fn train_resume_gives_the_losses_and_weights_of_a_straight_run() {
         &straight.join("train_state.safetensors"),
         &resumed.join("train_state.safetensors"),
     );
-    for name in ["config.toml", "loss.png"] {
+    for name in ["config.toml", "curves.png"] {
         assert!(resumed.join(name).is_file(), "{name}");
     }
     // --keep-epochs kept the initial weights and both epochs' weights: the second is the last

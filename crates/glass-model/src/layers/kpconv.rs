@@ -114,13 +114,61 @@ impl KpConv {
     }
 }
 
-/// A KPConv disposition of `kernel_size` points in a ball of `radius` (m): the centre, then
-/// `kernel_size - 1` points on a Fibonacci sphere of radius `0.66 * radius` (the shell the
-/// reference's optimised dispositions sit on), turned by a random rotation about z and jittered
-/// by N(0, 0.01 * radius), as the reference's `load_kernels` does with its own dispositions.
-/// Draws from the seeded initialisation generator ([`super::init`]).
+/// The reference's 15-point disposition with a centre point (vision3d's
+/// `k_015_center_3D.ply`, unit ball): recovered from the 11 KPConv layers of the matr-small
+/// fixture by `scripts/fixtures/recover_kernel_disposition.py` (the layers aligned by rotations
+/// about z and averaged, which leaves their N(0, 0.01) jitter at 0.003; the centre set to 0 and
+/// the shell points projected onto the disposition's 0.66 sphere).
+pub const REFERENCE_DISPOSITION_15: [[f64; 3]; 15] = [
+    [0.000000, 0.000000, 0.000000],
+    [0.352348, -0.545540, 0.117630],
+    [0.330339, 0.258703, -0.509460],
+    [0.442203, 0.477426, 0.110095],
+    [-0.249985, 0.183863, -0.582496],
+    [-0.525014, -0.251424, -0.311040],
+    [0.630499, -0.109756, -0.161320],
+    [0.456794, 0.007909, 0.476316],
+    [-0.039406, -0.277873, 0.597356],
+    [-0.114496, 0.404262, 0.508982],
+    [-0.557448, 0.353123, -0.012483],
+    [0.113510, -0.397237, -0.514702],
+    [-0.549189, -0.109964, 0.349141],
+    [-0.067928, 0.644005, -0.127452],
+    [-0.229289, -0.617233, 0.045272],
+];
+
+/// A KPConv disposition of `kernel_size` points in a ball of `radius` (m), placed as the
+/// reference's `load_kernels` places them: its disposition file (for the 2D3D-MATR kernel of 15
+/// points, [`REFERENCE_DISPOSITION_15`]; for other sizes, for which the reference would optimise
+/// a new file, the centre and `kernel_size - 1` points on a Fibonacci sphere of radius 0.66),
+/// jittered by N(0, 0.01), turned by a random rotation about z and scaled by `radius`. Draws
+/// from the seeded initialisation generator ([`super::init`]).
 pub fn kernel_disposition(kernel_size: i64, radius: f64, device: tch::Device) -> Tensor {
-    let n_shell = (kernel_size - 1).max(0);
+    let unit: Vec<[f64; 3]> = if kernel_size == 15 {
+        REFERENCE_DISPOSITION_15.to_vec()
+    } else {
+        fibonacci_disposition(kernel_size.max(0) as usize)
+    };
+    let theta = f64::from(init::uniform(1, 0.0, 2.0 * std::f64::consts::PI)[0]);
+    let (s, c) = theta.sin_cos();
+    let noise = init::standard_normal(unit.len() * 3);
+    let mut coords = Vec::with_capacity(unit.len() * 3);
+    for (i, point) in unit.iter().enumerate() {
+        let [x, y, z] = std::array::from_fn(|d| point[d] + 0.01 * f64::from(noise[i * 3 + d]));
+        // Row vector times the reference's R = [[c, -s, 0], [s, c, 0], [0, 0, 1]].
+        for v in [x * c + y * s, -x * s + y * c, z] {
+            coords.push((v * radius) as f32);
+        }
+    }
+    Tensor::from_slice(&coords)
+        .view([unit.len() as i64, 3])
+        .to_device(device)
+}
+
+/// The centre and `n - 1` points on a Fibonacci sphere of radius 0.66 (the shell of the
+/// reference's optimised dispositions).
+fn fibonacci_disposition(n: usize) -> Vec<[f64; 3]> {
+    let n_shell = n.saturating_sub(1);
     let golden = std::f64::consts::PI * (3.0 - 5f64.sqrt());
     let mut unit = vec![[0f64; 3]];
     for i in 0..n_shell {
@@ -129,20 +177,8 @@ pub fn kernel_disposition(kernel_size: i64, radius: f64, device: tch::Device) ->
         let phi = golden * i as f64;
         unit.push([0.66 * r * phi.cos(), 0.66 * y, 0.66 * r * phi.sin()]);
     }
-    unit.truncate(kernel_size.max(0) as usize);
-    let theta = f64::from(init::uniform(1, 0.0, 2.0 * std::f64::consts::PI)[0]);
-    let (s, c) = theta.sin_cos();
-    let noise = init::standard_normal(unit.len() * 3);
-    let mut coords = Vec::with_capacity(unit.len() * 3);
-    for (i, &[x, y, z]) in unit.iter().enumerate() {
-        let rotated = [c * x - s * y, s * x + c * y, z];
-        for (d, v) in rotated.iter().enumerate() {
-            coords.push(((v + 0.01 * f64::from(noise[i * 3 + d])) * radius) as f32);
-        }
-    }
-    Tensor::from_slice(&coords)
-        .view([unit.len() as i64, 3])
-        .to_device(device)
+    unit.truncate(n);
+    unit
 }
 
 /// vision3d `KPConvBlock`: KPConv (`conv`) - GroupNorm (`norm.norm`) - LeakyReLU(0.2).

@@ -8,7 +8,6 @@
 
 use std::path::PathBuf;
 
-use anyhow::{anyhow, bail, Context, Result};
 use glass_data::gt::augment::{augment_cloud, AugmentConfig};
 use glass_data::gt::normal_labels::{
     image_normal_labels, perturb_depth, read_pseudo_depth, NormalLabelMethod,
@@ -25,7 +24,8 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use tch::{Device, Kind, Tensor};
 
-use crate::registration::{network_image, point_pyramid};
+use crate::error::{bad, Result, ResultExt, TrainError};
+use crate::pipeline::{network_image, point_pyramid};
 
 /// How samples are built.
 #[derive(Debug, Clone, PartialEq)]
@@ -311,7 +311,7 @@ fn normal_labels(
                 )
             })?;
             if external.width == 0 || external.height == 0 {
-                bail!("empty label depth for {}", pair.image_file);
+                return Err(bad(format!("empty label depth for {}", pair.image_file)));
             }
             resize_depth_nearest(&external, depth.width, depth.height)
         }
@@ -328,10 +328,10 @@ fn normal_labels(
     let (gh, gw) = (p.coarse_height as usize, p.coarse_width as usize);
     let labels = image_normal_labels(&label_depth, intrinsics, opts.label_method, gh, gw)?;
     if labels.normals.len() != gh * gw {
-        return Err(anyhow!(
+        return Err(TrainError::Failed(format!(
             "normal labels of {} cells for a {gh}x{gw} grid",
             labels.normals.len()
-        ));
+        )));
     }
     let flat: Vec<f32> = labels.normals.iter().flatten().copied().collect();
     let valid: Vec<u8> = labels.valid.iter().map(|&b| u8::from(b)).collect();
@@ -360,7 +360,7 @@ mod tests {
         let half = resize_depth_nearest(&depth, 2, 1);
         assert_eq!(half.depth_m, vec![6.0, 8.0]);
         let k = Intrinsics::new(100.0, 100.0, 319.5, 239.5).unwrap();
-        let s = crate::registration::scale_intrinsics(&k, (640, 480), (128, 96)).unwrap();
+        let s = crate::pipeline::scale_intrinsics(&k, (640, 480), (128, 96)).unwrap();
         assert!((s.fx - 20.0).abs() < 1e-12 && (s.cx - 63.5).abs() < 1e-12);
         assert!((s.cy - 47.5).abs() < 1e-12);
     }

@@ -1,10 +1,10 @@
-//! The last step every command shares (`eval`, `register`, `demo`): the network's pixel-point
-//! matches -> PnP-RANSAC -> `cloud_to_camera`, and the paper's metrics of one pair when its
-//! ground truth is known.
+//! What every command that runs the network shares (`register`, `eval`, `demo`, training's
+//! validation): the network input of an image and a cloud, the network's pixel-point matches ->
+//! PnP-RANSAC -> `cloud_to_camera`, and the paper's metrics of one pair when its ground truth is
+//! known.
 
 use std::time::Instant;
 
-use anyhow::{Context, Result};
 use glass_geometry::metrics::{
     back_project_pixels, inlier_ratio, PairMetrics, PatchInlierRatios, PatchPairOverlap,
     RegistrationErrors, INLIER_DISTANCE_M,
@@ -18,12 +18,14 @@ use glass_model::model::{MatrInput, MatrMatches};
 use glass_model::point_backbone::{
     coarse_node_normals, kpconv_memory_estimate_bytes, PointPyramid,
 };
+use glass_model::step::LossTerms;
 use glass_model::{Matr, MatrConfig};
 use image::imageops::FilterType;
 use image::RgbImage;
 use tch::{Device, Kind, Tensor};
 
-use crate::BadInput;
+use crate::error::{bad, Result, TrainError};
+use crate::sample::Sample;
 
 /// The config's calibrated neighbour limits of the 4 pyramid stages (bad input without them).
 pub fn neighbour_limits(config: &MatrConfig) -> Result<[usize; 4]> {
@@ -33,19 +35,18 @@ pub fn neighbour_limits(config: &MatrConfig) -> Result<[usize; 4]> {
         .neighbour_limits
         .clone()
         .ok_or_else(|| {
-            BadInput(
+            bad(
                 "the config has no model.point_backbone.neighbour_limits: calibrate them on the \
                  training set (glass_geometry::pyramid::NeighbourCalibration) and write them into \
-                 the TOML config, or use a preset that has them (tiny*)"
-                    .to_string(),
+                 the TOML config, or use a preset that has them (tiny*)",
             )
         })?;
-    Ok(limits.as_slice().try_into().map_err(|_| {
-        BadInput(format!(
+    limits.as_slice().try_into().map_err(|_| {
+        bad(format!(
             "model.point_backbone.neighbour_limits has {} values, 4 are needed",
             limits.len()
         ))
-    })?)
+    })
 }
 
 /// The intrinsics of an image of `from` = (width, height) resized to `to` (pixel centres at
@@ -113,7 +114,7 @@ pub fn memory_limit_bytes() -> Result<Option<u64>> {
             .ok()
             .filter(|g: &f64| *g > 0.0)
             .ok_or_else(|| {
-                BadInput(format!(
+                bad(format!(
                     "{MEMORY_LIMIT_ENV}={text}: expected a positive number of GB"
                 ))
             })?;
@@ -136,7 +137,7 @@ pub fn check_memory(config: &MatrConfig, pyramid: &PointPyramid, training: bool)
     };
     let need = kpconv_memory_estimate_bytes(&config.model.point_backbone, pyramid, training);
     if need > limit {
-        return Err(BadInput(format!(
+        return Err(bad(format!(
             "the point cloud needs about {:.1} GB in the point backbone ({} points at stage 0, \
              {}), more than the {:.1} GB limit ({MEMORY_LIMIT_ENV} or 90 % of the free memory): \
              subsample the cloud (a larger voxel, fewer points) or raise {MEMORY_LIMIT_ENV}",
@@ -144,8 +145,7 @@ pub fn check_memory(config: &MatrConfig, pyramid: &PointPyramid, training: bool)
             pyramid.len(0),
             if training { "training" } else { "inference" },
             limit as f64 / 1e9
-        ))
-        .into());
+        )));
     }
     Ok(())
 }
@@ -201,6 +201,7 @@ pub struct Registration {
     pub pnp_s: f64,
 }
 
+/// A tensor's values on the host as `kind`, flattened.
 pub fn to_cpu_vec<T: tch::kind::Element>(t: &Tensor, kind: Kind) -> Result<Vec<T>> {
     let flat = t
         .to_device(Device::Cpu)
@@ -210,7 +211,10 @@ pub fn to_cpu_vec<T: tch::kind::Element>(t: &Tensor, kind: Kind) -> Result<Vec<T
     let n = flat.numel();
     let mut out = vec![T::ZERO; n];
     flat.f_copy_data(&mut out, n)
-        .context("reading a tensor back from libtorch")?;
+        .map_err(|e| TrainError::Context {
+            context: "reading a tensor back from libtorch".to_string(),
+            source: Box::new(e.into()),
+        })?;
     Ok(out)
 }
 
@@ -246,8 +250,20 @@ pub fn register(
 ) -> Result<Registration> {
     let start = Instant::now();
     let (_, matches) = model.forward(input)?;
+    register_matches(model, input, &matches, intrinsics, pnp, start)
+}
+
+/// PnP-RANSAC on the matches of a forward that began at `forward_start`.
+pub fn register_matches(
+    model: &Matr,
+    input: &MatrInput,
+    matches: &MatrMatches,
+    intrinsics: &Intrinsics,
+    pnp: &PnpRansacOptions,
+    forward_start: Instant,
+) -> Result<Registration> {
     let width = model.config().model.patches.image_width;
-    let correspondences = correspondences(&matches, input, width)?;
+    let correspondences = correspondences(matches, input, width)?;
     let img: Vec<i64> = to_cpu_vec(&matches.coarse.img_nodes, Kind::Int64)?;
     let pcd: Vec<i64> = to_cpu_vec(&matches.coarse.pcd_nodes, Kind::Int64)?;
     let patch_pairs = img
@@ -255,7 +271,7 @@ pub fn register(
         .zip(&pcd)
         .map(|(&i, &p)| (i as usize, p as usize))
         .collect();
-    let network_s = start.elapsed().as_secs_f64();
+    let network_s = forward_start.elapsed().as_secs_f64();
     let start = Instant::now();
     let pose = solve_pnp_ransac(
         &correspondences.points_m,
@@ -341,4 +357,69 @@ pub fn pair_metrics(registration: &Registration, truth: &PairTruth) -> PairMetri
             )
         }),
     }
+}
+
+/// One evaluated sample: what eval reports of a pair and what validation logs.
+#[derive(Debug)]
+pub struct SampleEvaluation {
+    /// The network's matches and the pose.
+    pub registration: Registration,
+    /// The paper's metrics of the pair.
+    pub metrics: PairMetrics,
+    /// What the identity pose scores on it.
+    pub identity: RegistrationErrors,
+    /// The training losses of the same forward (when asked for).
+    pub losses: Option<LossTerms>,
+}
+
+/// The network (no gradient) and PnP-RANSAC on a sample with its ground truth, scored; with
+/// `loss_epoch`, also the training losses of the same forward at that (fractional) epoch.
+pub fn evaluate_sample(
+    model: &Matr,
+    sample: &Sample,
+    scene: &str,
+    pnp: &PnpRansacOptions,
+    loss_epoch: Option<f64>,
+) -> Result<SampleEvaluation> {
+    let (registration, losses) = tch::no_grad(|| -> Result<_> {
+        let start = Instant::now();
+        let features = model.features(&sample.input)?;
+        let matches = model.matching_stage(&features, &sample.input.pyramid, None)?;
+        let registration = register_matches(
+            model,
+            &sample.input,
+            &matches,
+            &sample.intrinsics,
+            pnp,
+            start,
+        )?;
+        let losses = match loss_epoch {
+            None => None,
+            Some(epoch) => {
+                let l = model.loss(&features, &sample.input.pyramid, &sample.targets, epoch)?;
+                Some(LossTerms::of(&l))
+            }
+        };
+        Ok((registration, losses))
+    })?;
+    let overlaps = patch_overlaps(&sample.targets.coarse)?;
+    let metrics = pair_metrics(
+        &registration,
+        &PairTruth {
+            scene,
+            depth: &sample.depth,
+            intrinsics: &sample.intrinsics,
+            cloud_to_camera: &sample.cloud_to_camera,
+            fragment_points: &sample.cloud,
+            patch_pairs: Some(&overlaps),
+        },
+    );
+    let identity =
+        RegistrationErrors::compute(&sample.cloud, &sample.cloud_to_camera, &Se3::identity());
+    Ok(SampleEvaluation {
+        registration,
+        metrics,
+        identity,
+        losses,
+    })
 }

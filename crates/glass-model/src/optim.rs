@@ -3,16 +3,20 @@
 //! (step, first and second moments per variable name) is saved to and loaded from a safetensors
 //! file, so that a resumed run continues exactly (tch's optimiser cannot save its moments).
 //!
-//! Per parameter `p` with gradient `g`, at its step `t` (1-based):
-//! `g <- g + wd p`, `m <- m + (1 - b1)(g - m)`, `v <- b2 v + (1 - b2) g^2`,
+//! Per parameter `p` with gradient `g`, at its step `t` (1-based), in the order of PyTorch's
+//! single-tensor CPU implementation (the training-parity fixture's):
+//! `g <- g + wd p`, `m <- lerp(m, g, 1 - b1)`, `v <- b2 v + (1 - b2) g^2`,
 //! `p <- p - lr / (1 - b1^t) * m / (sqrt(v) / sqrt(1 - b2^t) + eps)`.
+//! The moments and the parameter are updated in place, the gradient's storage is reused for
+//! the denominator: two temporaries per tensor.
 
 use std::collections::{BTreeMap, HashMap};
 use std::path::Path;
 
-use anyhow::{anyhow, bail, Context, Result};
-use glass_model::checkpoint::{read_tensor_file, write_tensor_file};
 use tch::{Kind, Tensor};
+
+use crate::checkpoint::{read_tensor_file, write_tensor_file};
+use crate::error::{ModelError, Result};
 
 /// Format tag of a train-state file.
 pub const FORMAT: &str = "glass-adam/1";
@@ -38,6 +42,13 @@ pub struct Adam {
     state: BTreeMap<String, Moments>,
 }
 
+fn state_err(path: &Path, reason: impl Into<String>) -> ModelError {
+    ModelError::Checkpoint {
+        path: path.to_path_buf(),
+        reason: reason.into(),
+    }
+}
+
 impl Adam {
     /// PyTorch's defaults (betas 0.9 / 0.999, eps 1e-8) with `lr` and `weight_decay`.
     pub fn new(lr: f64, weight_decay: f64) -> Self {
@@ -52,16 +63,20 @@ impl Adam {
     }
 
     /// The step count of a parameter (0 before its first update).
-    #[cfg(test)]
     pub fn step_of(&self, name: &str) -> i64 {
         self.state.get(name).map_or(0, |s| s.step)
     }
 
     /// One update of `params` (name, variable) with `grads` (same order; an undefined tensor =
-    /// no gradient: the parameter is left alone, as PyTorch does for `grad is None`).
+    /// no gradient: the parameter is left alone, as PyTorch does for `grad is None`). The
+    /// gradients are consumed (weight decay is added to them in place).
     pub fn step(&mut self, params: &[(String, Tensor)], grads: &[Tensor]) -> Result<()> {
         if params.len() != grads.len() {
-            bail!("{} parameters, {} gradients", params.len(), grads.len());
+            return Err(ModelError::Input(format!(
+                "{} parameters, {} gradients",
+                params.len(),
+                grads.len()
+            )));
         }
         tch::no_grad(|| -> Result<()> {
             for ((name, param), grad) in params.iter().zip(grads) {
@@ -69,11 +84,10 @@ impl Adam {
                     continue;
                 }
                 let mut param = param.shallow_clone();
-                let g = if self.weight_decay != 0.0 {
-                    grad + &param * self.weight_decay
-                } else {
-                    grad.shallow_clone()
-                };
+                let mut g = grad.shallow_clone();
+                if self.weight_decay != 0.0 {
+                    let _ = g.f_add_(&(&param * self.weight_decay))?;
+                }
                 let s = self.state.entry(name.clone()).or_insert_with(|| Moments {
                     step: 0,
                     m: param.zeros_like(),
@@ -81,12 +95,20 @@ impl Adam {
                 });
                 s.step += 1;
                 let t = s.step as f64;
-                s.m = &s.m + (&g - &s.m) * (1.0 - self.beta1);
-                s.v = &s.v * self.beta2 + &g * &g * (1.0 - self.beta2);
+                let _ = s.m.f_lerp_(&g, 1.0 - self.beta1)?;
+                let _ = s.v.f_mul_scalar_(self.beta2)?;
+                let _ = g.f_mul_(&g.shallow_clone())?; // g^2, in place: g is not read again
+                let _ = s.v.f_add_(&g.f_mul_scalar_(1.0 - self.beta2)?)?;
                 let bias1 = 1.0 - self.beta1.powf(t);
-                let bias2 = 1.0 - self.beta2.powf(t);
-                let denom = s.v.sqrt() / bias2.sqrt() + self.eps;
-                let update = &s.m / denom * (self.lr / bias1);
+                let bias2_sqrt = (1.0 - self.beta2.powf(t)).sqrt();
+                // denom reuses g's storage: sqrt(v) / sqrt(bias2) + eps.
+                let mut denom = g;
+                denom.f_copy_(&s.v)?;
+                let _ = denom.f_sqrt_()?;
+                let _ = denom.f_div_scalar_(bias2_sqrt)?;
+                let _ = denom.f_add_scalar_(self.eps)?;
+                let mut update = s.m.f_div(&denom)?;
+                let _ = update.f_mul_scalar_(self.lr / bias1)?;
                 let _ = param.f_sub_(&update)?;
             }
             Ok(())
@@ -118,7 +140,6 @@ impl Adam {
             meta.insert(key.into(), format!("{value:?}"));
         }
         write_tensor_file(path, &tensors, meta)
-            .with_context(|| format!("writing the optimiser state {}", path.display()))
     }
 
     /// Reads a state written by [`Adam::save`]; returns it with the file's metadata. Moments
@@ -127,13 +148,17 @@ impl Adam {
         let file = read_tensor_file(path)?;
         let meta = file.metadata;
         if meta.get("glass.format").map(String::as_str) != Some(FORMAT) {
-            bail!("{}: not a glass optimiser state ({FORMAT})", path.display());
+            return Err(state_err(
+                path,
+                format!("not a glass optimiser state ({FORMAT})"),
+            ));
         }
         let num = |key: &str| -> Result<f64> {
-            meta.get(key)
-                .ok_or_else(|| anyhow!("{}: no {key} in the metadata", path.display()))?
-                .parse::<f64>()
-                .with_context(|| format!("{}: {key}", path.display()))
+            let text = meta
+                .get(key)
+                .ok_or_else(|| state_err(path, format!("no {key} in the metadata")))?;
+            text.parse::<f64>()
+                .map_err(|e| state_err(path, format!("{key} = {text}: {e}")))
         };
         let mut adam = Self {
             lr: num("adam.lr")?,
@@ -152,13 +177,13 @@ impl Adam {
             let mut take = |prefix: &str| {
                 tensors
                     .remove(&format!("{prefix}.{name}"))
-                    .ok_or_else(|| anyhow!("{}: no {prefix}.{name}", path.display()))
+                    .ok_or_else(|| state_err(path, format!("no {prefix}.{name}")))
             };
             let step = take("step")?;
             let m = take("m")?;
             let v = take("v")?;
             if step.kind() != Kind::Int64 || m.size() != v.size() {
-                bail!("{}: malformed state of {name}", path.display());
+                return Err(state_err(path, format!("malformed state of {name}")));
             }
             adam.state.insert(
                 name,
@@ -170,7 +195,7 @@ impl Adam {
             );
         }
         if let Some(extra) = tensors.keys().next() {
-            bail!("{}: unexpected tensor {extra}", path.display());
+            return Err(state_err(path, format!("unexpected tensor {extra}")));
         }
         Ok((adam, meta))
     }
@@ -179,14 +204,16 @@ impl Adam {
     pub fn check_against(&self, params: &[(String, Tensor)]) -> Result<()> {
         for (name, s) in &self.state {
             let Some((_, p)) = params.iter().find(|(n, _)| n == name) else {
-                bail!("optimiser state of {name}, which is not a trainable weight of this model");
+                return Err(ModelError::Input(format!(
+                    "optimiser state of {name}, which is not a trainable weight of this model"
+                )));
             };
             if p.size() != s.m.size() {
-                bail!(
+                return Err(ModelError::Input(format!(
                     "optimiser state of {name} has shape {:?}, the weight {:?}",
                     s.m.size(),
                     p.size()
-                );
+                )));
             }
         }
         Ok(())
@@ -196,6 +223,7 @@ impl Adam {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use std::collections::BTreeMap;
     use tch::Device;
 
     /// f(x) = sum x^2 / 2 at x0 = (1, -2): grad = x (+ wd x).
