@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """PyTorch anchor of `glass bench model` (embedded in the binary with include_str!).
 
-Usage: pytorch_matr.py DIR --runs N --threads T
+Usage: pytorch_matr.py DIR --runs N --threads T [--train]
 
 A transcription, in plain PyTorch, of the 2D3D-MATR forward (minhaolee/2D3DMATR c8ddbb9 with
 qinzheng93/vision3d 7c61728: image_backbone.py, point_backbone.py, fusion_module.py, model.py,
@@ -15,6 +15,18 @@ For each stage (image_backbone, point_backbone, transformer, pyramid, matching) 
 forward (forward_total) the median wall time of N runs after one warm-up is measured in ms, with
 the peak RSS of those runs. Prints one JSON line with the times, "<stage>_peak_mb", and the
 match checksums "num_coarse", "coarse_key_sum", "num_fine", "fine_key_sum".
+
+With --train, one training step of the reference instead (`glass bench train`): model.train(),
+the features with gradients, loss.py's OverallLoss (coarse circle loss over all nodes with the
+code's negative rule, fine circle loss on squared distances of the sampled pairs), backward,
+torch.optim.Adam(lr 1e-4, weight_decay 1e-6) step, zero_grad. DIR then also holds the ground
+truth: gt_img_nodes, gt_pcd_nodes, gt_img_overlaps, gt_pcd_overlaps (patch pairs),
+fine_pixels_hw, fine_pcd_indices (the sampled pixel-point pairs), depth_mm (H, W), intrinsics,
+transform; config.json has a "loss" section. The coarse ground truth is given, as the
+reference's trainer builds it inside forward with KeOps on a GPU (its CPU stand-in is slow).
+Prints the median ms of N steps after one warm-up for "train_forward", "train_loss",
+"train_backward", "train_optimizer" and "train_step" (their sum, measured as one), the peak RSS,
+and the losses of the first step ("c_loss", "f_loss").
 """
 
 import json
@@ -451,6 +463,114 @@ def measure(runs, fn):
     return float(np.median(times)), peak_mb()
 
 
+def circle_loss(pos, neg, d, scales, lc):
+    row_m = torch.logical_and(pos.sum(-1) > 0, neg.sum(-1) > 0)
+    col_m = torch.logical_and(pos.sum(-2) > 0, neg.sum(-2) > 0)
+    pos_w = d - 1e5 * (~pos).float()
+    pos_w = torch.clamp(pos_w - lc["pos_optimal"], min=0.0)
+    if scales is not None:
+        pos_w = pos_w * scales
+    pos_w = pos_w.detach()
+    neg_w = d + 1e5 * (~neg).float()
+    neg_w = torch.clamp(lc["neg_optimal"] - neg_w, min=0.0).detach()
+    g = lc["log_scale"]
+    pl = g * pos_w * (d - lc["pos_margin"])
+    nl = g * neg_w * (lc["neg_margin"] - d)
+    lr = F.softplus(torch.logsumexp(pl, dim=-1) + torch.logsumexp(nl, dim=-1)) / g
+    lcol = F.softplus(torch.logsumexp(pl, dim=-2) + torch.logsumexp(nl, dim=-2)) / g
+    return (lr[row_m].mean() + lcol[col_m].mean()) / 2
+
+
+def apply_transform(points, t):
+    return points @ t[:3, :3].T + t[:3, 3]
+
+
+def train_step_fns(cfg, model, d, image, ones, p, nb, sub, up):
+    load = lambda n: torch.from_numpy(np.load(f"{d}/{n}.npy"))
+    gi, gp = load("gt_img_nodes"), load("gt_pcd_nodes")
+    go = torch.minimum(load("gt_img_overlaps"), load("gt_pcd_overlaps"))
+    fine_hw, fine_pcd = load("fine_pixels_hw"), load("fine_pcd_indices")
+    depth, k, t = load("depth_mm"), load("intrinsics"), load("transform")
+    lc, lf = cfg["loss"]["coarse"], cfg["loss"]["fine"]
+    hc, wc = cfg["patches"]["grid"]
+    h, w = depth.shape
+    # Pixel geometry of the fine loss (inputs of the loss, no gradient).
+    z = depth / 1000.0
+    z = torch.where(z > 6.0, torch.zeros_like(z), z)
+    vv, uu = torch.meshgrid(torch.arange(h).float(), torch.arange(w).float(), indexing="ij")
+    img_pts = torch.stack([(uu - k[0, 2]) * z / k[0, 0], (vv - k[1, 2]) * z / k[1, 1], z], -1).view(-1, 3)
+    cam = apply_transform(p[0], t)
+    pcd_px = torch.stack([k[1, 1] * cam[:, 1] / cam[:, 2].clamp(min=1e-8) + k[1, 2],
+                          k[0, 0] * cam[:, 0] / cam[:, 2].clamp(min=1e-8) + k[0, 2]], -1)
+    flat = fine_hw[:, 0] * w + fine_hw[:, 1]
+    d3 = torch.cdist(img_pts[flat], cam[fine_pcd])
+    d2 = torch.cdist(fine_hw.float(), pcd_px[fine_pcd])
+    f_pos = torch.logical_and(d3 < lf["pos_radius_3d"], d2 < lf["pos_radius_2d"])
+    f_neg = torch.logical_or(d3 > lf["neg_radius_3d"], d2 > lf["neg_radius_2d"])
+    opt = torch.optim.Adam(model.parameters(), lr=1e-4, weight_decay=1e-6)
+
+    def forward():
+        l4, l1 = model.img_backbone(image)
+        f4, pf = model.pcd_backbone(ones, p, nb, sub, up)
+        fi = F.interpolate(l4, size=(hc, wc), mode="bilinear", align_corners=True)
+        fi = fi.squeeze(0).view(-1, hc * wc).transpose(0, 1).unsqueeze(0)
+        grid = torch.cartesian_prod(torch.linspace(0.0, 1.0, hc), torch.linspace(0.0, 1.0, wc)).unsqueeze(0)
+        ti, tp = model.transformer(fi, grid, f4.unsqueeze(0), p[3].unsqueeze(0))
+        x = ti.transpose(1, 2).contiguous().view(1, -1, hc, wc)
+        lv = [y.squeeze(0).view(y.shape[1], -1).transpose(0, 1).contiguous() for y in model.img_pyramid(x)]
+        img_c = F.normalize(torch.cat(lv, 0), p=2, dim=1)
+        pcd_c = F.normalize(tp.squeeze(0), p=2, dim=1)
+        c = l1.shape[1]
+        img_f = F.normalize(l1.squeeze(0).view(c, -1).transpose(0, 1).contiguous(), p=2, dim=1)
+        pcd_f = F.normalize(pf, p=2, dim=1)
+        return img_c, pcd_c, img_f, pcd_f
+
+    def loss(feats):
+        img_c, pcd_c, img_f, pcd_f = feats
+        dc = torch.sqrt(sqdist_unit(img_c, pcd_c) + 1e-8)
+        ov = torch.zeros_like(dc)
+        ov[gi, gp] = go
+        pos = ov > lc["pos_overlap"]
+        neg = ov < lc["neg_overlap"]
+        c_loss = circle_loss(pos, neg, dc, torch.sqrt(ov * pos.float()), lc)
+        df = sqdist(img_f[flat], pcd_f[fine_pcd])
+        f_loss = circle_loss(f_pos, f_neg, df, None, lf)
+        return c_loss, f_loss
+
+    return forward, loss, opt
+
+
+def train_main(cfg, model, d, image, ones, p, nb, sub, up, runs):
+    model.train()
+    forward, loss, opt = train_step_fns(cfg, model, d, image, ones, p, nb, sub, up)
+    parts = {k: [] for k in ["train_forward", "train_loss", "train_backward", "train_optimizer", "train_step"]}
+    first = None
+    for i in range(max(1, runs) + 1):
+        t0 = time.perf_counter()
+        feats = forward()
+        t1 = time.perf_counter()
+        c_loss, f_loss = loss(feats)
+        total = c_loss + f_loss
+        t2 = time.perf_counter()
+        total.backward()
+        t3 = time.perf_counter()
+        opt.step()
+        opt.zero_grad()
+        t4 = time.perf_counter()
+        if first is None:
+            first = (float(c_loss), float(f_loss))
+            reset_peak()
+            continue
+        for key, dt in zip(parts, [t1 - t0, t2 - t1, t3 - t2, t4 - t3, t4 - t0]):
+            parts[key].append(dt * 1e3)
+    out = {"torch": torch.__version__}
+    for key, v in parts.items():
+        out[key] = float(np.median(v))
+    out["train_step_peak_mb"] = peak_mb()
+    out["c_loss"], out["f_loss"] = first
+    return out
+
+
 def main():
     d = sys.argv[1]
     runs = int(sys.argv[sys.argv.index("--runs") + 1])
@@ -465,6 +585,9 @@ def main():
     sub = [load(f"subsampling_{i}") for i in range(3)]
     up = [load(f"upsampling_{i}") for i in range(3)]
     ones = torch.ones(p[0].shape[0], cfg["point_backbone"]["in"])
+    if "--train" in sys.argv:
+        print(json.dumps(train_main(cfg, model, d, image, ones, p, nb, sub, up, runs)))
+        return
     hc, wc = cfg["patches"]["grid"]
     out = {"torch": torch.__version__}
 

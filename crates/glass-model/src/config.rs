@@ -489,7 +489,7 @@ impl FineLossConfig {
 
 /// Names accepted by [`MatrConfig::preset`], besides the ablation rows
 /// `<base>-m1` .. `<base>-m8` of every base preset ([`ABLATION_ROWS`]).
-pub const PRESET_NAMES: [&str; 9] = [
+pub const PRESET_NAMES: [&str; 11] = [
     "paper-7scenes",
     "paper-rgbdv2",
     "tiny",
@@ -499,6 +499,18 @@ pub const PRESET_NAMES: [&str; 9] = [
     "paper-7scenes-glass-dino",
     "paper-rgbdv2-glass-dino",
     "tiny-glass-dino",
+    "demo-tiny-glass",
+    "demo-tiny",
+];
+
+/// The configs of the demo model and its ablation baseline (`configs/*.toml`, the tiny presets
+/// at a 5 cm stage-0 voxel), embedded so that their preset names work anywhere.
+const DEMO_CONFIGS: [(&str, &str); 2] = [
+    (
+        "demo-tiny-glass",
+        include_str!("../../../configs/demo-tiny-glass.toml"),
+    ),
+    ("demo-tiny", include_str!("../../../configs/demo-tiny.toml")),
 ];
 
 /// The paper's ablation table (RGB-D Scenes v2): row name and switches `[lge, gdc, gat, dino]`.
@@ -683,7 +695,8 @@ impl MatrConfig {
     /// A preset by name (see [`PRESET_NAMES`]): a base (`paper-7scenes`, `paper-rgbdv2`,
     /// `tiny`: 2D3D-MATR), `<base>-glass` (LGE + GDC + GAT, no DINOv2: the paper's
     /// "Ours w/o DINOv2"), `<base>-glass-dino` (all four: the paper's full model) or an
-    /// ablation row `<base>-m1` .. `<base>-m8`.
+    /// ablation row `<base>-m1` .. `<base>-m8`; or the demo model's `demo-tiny-glass` and its
+    /// baseline `demo-tiny` (`configs/`).
     pub fn preset(name: &str) -> Result<Self> {
         let unknown = || ModelError::ConfigFile {
             source_name: name.to_string(),
@@ -695,6 +708,9 @@ impl MatrConfig {
         };
         if let Some(config) = Self::base_preset(name) {
             return Ok(config);
+        }
+        if let Some((_, text)) = DEMO_CONFIGS.iter().find(|(n, _)| *n == name) {
+            return Self::from_toml_str(text);
         }
         if let Some(base) = name.strip_suffix("-glass-dino") {
             let config = Self::base_preset(base).ok_or_else(unknown)?;

@@ -434,9 +434,22 @@ impl Matr {
 
     /// Stages 1-4 and the normalised fine features.
     pub fn features(&self, input: &MatrInput) -> Result<MatrFeatures> {
+        self.features_timed(input, &mut |_| {})
+    }
+
+    /// [`Matr::features`], calling `mark(stage)` after each stage (`image_backbone`,
+    /// `point_backbone`, `transformer`, `pyramid`), for timing them (`glass bench train`).
+    pub fn features_timed(
+        &self,
+        input: &MatrInput,
+        mark: &mut dyn FnMut(&'static str),
+    ) -> Result<MatrFeatures> {
         let image = self.image_stage(&input.image)?;
+        mark("image_backbone");
         let points = self.point_stage(&input.pyramid)?;
+        mark("point_backbone");
         let tokens = self.transformer_stage(&image, &points, &input.pyramid)?;
+        mark("transformer");
         let (img_levels, img_feats_c, pcd_feats_c) = self.pyramid_stage(&tokens);
         let c = image.fine.size()[1];
         let mut img_fine = image.fine.squeeze_dim(0).view([c, -1]).transpose(0, 1);
@@ -447,6 +460,7 @@ impl Matr {
         }
         let img_feats_f = l2_normalize(&img_fine, 1);
         let pcd_feats_f = l2_normalize(&pcd_fine, 1);
+        mark("pyramid");
         Ok(MatrFeatures {
             image,
             points,

@@ -115,16 +115,31 @@ pub fn gradients(
     targets: &TrainingTargets,
     epoch: f64,
 ) -> Result<Gradients> {
-    let features = model.features(input)?;
+    gradients_timed(model, params, input, targets, epoch, &mut |_| {})
+}
+
+/// [`gradients`], calling `mark(part)` after each part: the forward's stages (see
+/// [`Matr::features_timed`]), `loss` and `backward` (for `glass bench train`).
+pub fn gradients_timed(
+    model: &Matr,
+    params: &[(String, Tensor)],
+    input: &MatrInput,
+    targets: &TrainingTargets,
+    epoch: f64,
+    mark: &mut dyn FnMut(&'static str),
+) -> Result<Gradients> {
+    let features = model.features_timed(input, mark)?;
     let losses = model.loss(&features, &input.pyramid, targets, epoch)?;
     let terms = LossTerms::of(&losses);
     let fine_recall = losses.fine_recall.double_value(&[]);
+    mark("loss");
     let grads = if terms.is_finite() && losses.total.requires_grad() {
         let vars: Vec<&Tensor> = params.iter().map(|(_, t)| t).collect();
         Tensor::f_run_backward(&[&losses.total], &vars, false, false)?
     } else {
         Vec::new()
     };
+    mark("backward");
     Ok(Gradients {
         terms,
         fine_recall,

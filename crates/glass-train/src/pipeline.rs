@@ -49,6 +49,18 @@ pub fn neighbour_limits(config: &MatrConfig) -> Result<[usize; 4]> {
     })
 }
 
+/// The graph pyramid the config's point backbone runs on: 2D3D-MATR's, at the config's stage-0
+/// voxel and KPConv radius factor (stage `i` subsampled at `voxel * 2^i`, its neighbours within
+/// `voxel * factor * 2^i`: the radius its KPConv layers are built for) and its neighbour limits.
+pub fn pyramid_config(config: &MatrConfig) -> Result<PyramidConfig> {
+    let pb = &config.model.point_backbone;
+    Ok(PyramidConfig {
+        base_voxel_m: pb.base_voxel_size as f32,
+        radius_factor: pb.kpconv_radius as f32,
+        ..PyramidConfig::matr(neighbour_limits(config)?)
+    })
+}
+
 /// The intrinsics of an image of `from` = (width, height) resized to `to` (pixel centres at
 /// integer coordinates: `c' = (c + 0.5) s - 0.5`).
 pub fn scale_intrinsics(
@@ -91,7 +103,7 @@ pub fn point_pyramid(
     training: bool,
     device: Device,
 ) -> Result<(GraphPyramid, PointPyramid)> {
-    let graph = GraphPyramid::build(cloud, &PyramidConfig::matr(neighbour_limits(config)?))?;
+    let graph = GraphPyramid::build(cloud, &pyramid_config(config)?)?;
     let mut pyramid = PointPyramid::from_graph(&graph, device)?;
     check_memory(config, &pyramid, training)?;
     let lge = &config.model.glass.lge;

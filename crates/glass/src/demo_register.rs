@@ -14,7 +14,7 @@ use glass_data::prepare::{prepare, DatasetKind, PrepareConfig};
 use glass_data::synth::{write_dataset, SensorOptions, SynthConfig};
 use glass_geometry::metrics::RegistrationErrors;
 use glass_geometry::pnp::PnpRansacOptions;
-use glass_model::checkpoint;
+use glass_model::{checkpoint, MatrConfig};
 use serde::Serialize;
 use tch::Device;
 
@@ -54,6 +54,40 @@ pub struct RegisterDemoReport {
     pub network_s: f64,
 }
 
+/// Renders the demo's synthetic room of `seed` (one walk of 75 frames) into `raw` and prepares
+/// it into `prepared` as `glass prepare 7scenes` does, with fragments at `config`'s stage-0
+/// voxel and pixels overlapping points within the radius of its ground truth: the settings its
+/// training benchmark was prepared with (scripts/demo-weights.sh).
+pub fn demo_room(raw: &Path, prepared: &Path, config: &MatrConfig, seed: u64) -> Result<()> {
+    let synth = SynthConfig {
+        scenes: 1,
+        frames_per_scene: 75,
+        sequences: 1,
+        seed,
+        sensor: SensorOptions::default(),
+        ..SynthConfig::default()
+    };
+    write_dataset(raw, &synth, false, &|| {}).context("rendering the demo scene")?;
+    let prepare_config = PrepareConfig {
+        pixel_stride: 2,
+        voxel_m: config.model.point_backbone.base_voxel_size as f32,
+        overlap: OverlapParams {
+            tolerance_m: config.loss.fine.positive_radius_3d,
+            ..OverlapParams::default()
+        },
+        ..PrepareConfig::default()
+    };
+    prepare(
+        DatasetKind::SevenScenes,
+        raw,
+        prepared,
+        &prepare_config,
+        &|_| {},
+    )
+    .context("preparing the demo scene")?;
+    Ok(())
+}
+
 /// Runs the learned demo into `out` with `weights`.
 pub fn run(weights: &Path, out: &Path, seed: u64, quiet: bool) -> Result<RegisterDemoReport> {
     let start = Instant::now();
@@ -69,30 +103,9 @@ pub fn run(weights: &Path, out: &Path, seed: u64, quiet: bool) -> Result<Registe
         }
     };
     say(&format!("rendering a synthetic room (seed {seed})"));
-    let synth = SynthConfig {
-        scenes: 1,
-        frames_per_scene: 75,
-        sequences: 1,
-        seed,
-        sensor: SensorOptions::default(),
-        ..SynthConfig::default()
-    };
-    write_dataset(&raw, &synth, false, &|| {}).context("rendering the demo scene")?;
     say("fusing fragments and pairing them with images (glass prepare 7scenes)");
-    // Fragments at the model's stage-0 voxel, and pixels overlapping points within the radius of
-    // its ground truth: the settings its training benchmark was prepared with (scripts/demo-weights.sh).
     let model_config = model.config();
-    let config = PrepareConfig {
-        pixel_stride: 2,
-        voxel_m: model_config.model.point_backbone.base_voxel_size as f32,
-        overlap: OverlapParams {
-            tolerance_m: model_config.loss.fine.positive_radius_3d,
-            ..OverlapParams::default()
-        },
-        ..PrepareConfig::default()
-    };
-    prepare(DatasetKind::SevenScenes, &raw, &prepared, &config, &|_| {})
-        .context("preparing the demo scene")?;
+    demo_room(&raw, &prepared, model_config, seed)?;
     let bench = MatrBenchmark::open(&prepared)?;
     let pairs = bench.read_split("train")?;
     let pair = pairs

@@ -71,6 +71,9 @@ enum BenchStage {
     Model(bench::model::ModelBenchArgs),
     /// Preparing one benchmark pair on the real frames: fusion, voxel grid, overlap, ground truth.
     Data(bench::BenchOptions),
+    /// One training step in its parts (sample, forward stages, loss, backward, optimiser),
+    /// beside the PyTorch reference's step on the same input.
+    Train(bench::train::TrainBenchArgs),
 }
 
 /// The libtorch device of a `--device` argument: `cpu`, `cuda` (the first GPU) or `cuda:N`;
@@ -152,6 +155,7 @@ fn main() -> ExitCode {
             BenchStage::Synth(opts) => bench::synth::run(&opts),
             BenchStage::Model(args) => bench::model::run(&args),
             BenchStage::Data(opts) => bench::data::run(&opts),
+            BenchStage::Train(args) => bench::train::run(&args),
         },
     };
     match result {

@@ -331,3 +331,59 @@ fn train_bad_input_exits_2_with_one_line() {
         "benchmark",
     );
 }
+
+/// `--overfit-fixture`: the rows of the fixture CSVs' columns on stdout and in --out, the first
+/// at the reference's step-0 losses, the evaluation on the rows it belongs to; bad input exits 2.
+#[test]
+fn train_overfit_fixture_prints_the_reference_columns() {
+    let fixture = glass_testkit::matr_small_train_dir();
+    let dir = tempfile::tempdir().unwrap();
+    let csv = dir.path().join("curve.csv");
+    let stdout = ok(&glass(&[
+        "train",
+        "--overfit-fixture",
+        fixture.to_str().unwrap(),
+        "--steps",
+        "2",
+        "--lr",
+        "1e-3",
+        "--threads",
+        "1",
+        "--out",
+        csv.to_str().unwrap(),
+    ]));
+    let lines: Vec<&str> = stdout
+        .lines()
+        .filter(|l| l.starts_with(|c: char| c.is_ascii_digit()))
+        .collect();
+    assert_eq!(lines.len(), 3, "{stdout}");
+    let written = std::fs::read_to_string(&csv).unwrap();
+    let mut file_lines = written.lines();
+    assert_eq!(
+        file_lines.next(),
+        Some(glass_train::overfit::OVERFIT_HEADER)
+    );
+    assert_eq!(file_lines.collect::<Vec<_>>(), lines);
+    let field = |line: &str, i: usize| line.split(',').nth(i).unwrap().to_string();
+    let (c0, f0): (f64, f64) = (
+        field(lines[0], 1).parse().unwrap(),
+        field(lines[0], 2).parse().unwrap(),
+    );
+    assert!((c0 - 1.335_706_47).abs() < 1e-4 && (f0 - 6.923_380_37).abs() < 1e-3);
+    // Row 1 is after one update (lower losses), with no evaluation; rows 0 and 2 have one.
+    let f1: f64 = field(lines[1], 2).parse().unwrap();
+    assert!(f1 < f0, "{stdout}");
+    assert!(field(lines[1], 6).is_empty() && !field(lines[0], 6).is_empty());
+    assert!(!field(lines[2], 6).is_empty());
+
+    let missing = dir.path().join("nowhere");
+    let out = glass(&[
+        "train",
+        "--overfit-fixture",
+        missing.to_str().unwrap(),
+        "--steps",
+        "1",
+    ]);
+    assert_eq!(out.status.code(), Some(2), "{}", common::stderr(&out));
+    assert!(common::stderr(&out).contains("matr-small"));
+}

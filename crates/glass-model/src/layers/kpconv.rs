@@ -290,17 +290,44 @@ impl KpResidualBlock {
 }
 
 /// vision3d `local_maxpool_pack_mode`: `feats (N, C)`, `neighbours (M, H)` -> `(M, C)`, the max
-/// over each row with a zero pad row (so a row's max is never below 0 when it has pads).
+/// over each row with a zero pad row (so a row's max is never below 0 when it has pads). One
+/// `embedding_bag` (max) instead of an `(M, H, C)` gather: the same values, and the gradient of
+/// a row goes to its arg-max.
 pub fn local_max_pool(feats: &Tensor, neighbours: &Tensor) -> Tensor {
     let pad = feats.narrow(0, 0, 1).zeros_like();
     let padded = Tensor::cat(&[feats, &pad], 0);
-    gather_rows(&padded, neighbours).amax([1], false)
+    bag(&padded, neighbours, None, BAG_MAX)
+}
+
+/// `embedding_bag` modes.
+const BAG_SUM: i64 = 0;
+const BAG_MAX: i64 = 2;
+
+/// Per row of `neighbours (M, H)`, the `mode` reduction (sum weighted by `weights (M, H)`, or
+/// max) of the rows of `feats (N, C)` it names: `(M, C)`, without materialising the `(M, H, C)`
+/// gather (the cost of the decoder's interpolation at the wide stages).
+fn bag(feats: &Tensor, neighbours: &Tensor, weights: Option<&Tensor>, mode: i64) -> Tensor {
+    let (m, h) = (neighbours.size()[0], neighbours.size()[1]);
+    let offsets = Tensor::arange_start_step(0, m * h, h.max(1), (Kind::Int64, neighbours.device()));
+    let per_sample = weights.map(|w| w.reshape([-1]));
+    let (out, _, _, _) = Tensor::embedding_bag(
+        feats,
+        &neighbours.reshape([-1]),
+        &offsets,
+        false,
+        mode,
+        false,
+        per_sample.as_ref(),
+        false,
+    );
+    out
 }
 
 /// vision3d `knn_interpolate_pack_mode` over all columns of an upsampling table: weights
 /// `1 / (d^2 + 1e-8)` on real neighbours, normalised by their sum + 1e-8.
 /// `q_points (N, 3)`, `s_points (M, 3)`, `s_feats (M, C)`, `neighbours (N, H)` (pad `M`) ->
-/// `(N, C)`.
+/// `(N, C)`. The weights depend on the points only (no gradient); the weighted sum is one
+/// `embedding_bag` over the features, the pads pointing at row 0 with weight 0.
 pub fn knn_interpolate(
     q_points: &Tensor,
     s_points: &Tensor,
@@ -308,17 +335,18 @@ pub fn knn_interpolate(
     neighbours: &Tensor,
 ) -> Tensor {
     let n_support = s_points.size()[0];
-    let padded_points = Tensor::cat(&[s_points, &s_points.narrow(0, 0, 1).zeros_like()], 0);
-    let padded_feats = Tensor::cat(&[s_feats, &s_feats.narrow(0, 0, 1).zeros_like()], 0);
-    let knn_points = gather_rows(&padded_points, neighbours); // (N, H, 3)
-    let knn_feats = gather_rows(&padded_feats, neighbours); // (N, H, C)
-    let sq = (q_points.unsqueeze(1) - knn_points)
-        .pow_tensor_scalar(2)
-        .sum_dim_intlist(-1, false, None); // (N, H)
-    let masks = neighbours.ne(n_support).to_kind(Kind::Float);
-    let weights = masks / (sq + 1e-8);
-    let weights = &weights / (weights.sum_dim_intlist(1, true, None) + 1e-8);
-    (knn_feats * weights.unsqueeze(-1)).sum_dim_intlist(1, false, None)
+    let weights = tch::no_grad(|| {
+        let padded_points = Tensor::cat(&[s_points, &s_points.narrow(0, 0, 1).zeros_like()], 0);
+        let knn_points = gather_rows(&padded_points, neighbours); // (N, H, 3)
+        let sq = (q_points.unsqueeze(1) - knn_points)
+            .pow_tensor_scalar(2)
+            .sum_dim_intlist(-1, false, None); // (N, H)
+        let masks = neighbours.ne(n_support).to_kind(Kind::Float);
+        let weights = masks / (sq + 1e-8);
+        &weights / (weights.sum_dim_intlist(1, true, None) + 1e-8)
+    });
+    let real = neighbours.masked_fill(&neighbours.eq(n_support), 0);
+    bag(s_feats, &real, Some(&weights), BAG_SUM)
 }
 
 #[cfg(test)]

@@ -10,6 +10,7 @@ pub mod geometry;
 pub mod model;
 pub mod pnp;
 pub mod synth;
+pub mod train;
 
 use std::io::Write;
 use std::path::{Path, PathBuf};

@@ -74,7 +74,7 @@ pub struct ModelBenchArgs {
 }
 
 /// The PyTorch anchor script.
-const ANCHOR_SCRIPT: &str = include_str!("../../../../scripts/anchors/pytorch_matr.py");
+pub const ANCHOR_SCRIPT: &str = include_str!("../../../../scripts/anchors/pytorch_matr.py");
 
 /// Peak resident set size of this process in MB (`VmHWM`), if readable.
 fn peak_rss_mb() -> Option<f64> {
@@ -164,7 +164,11 @@ pub fn run(args: &ModelBenchArgs) -> Result<()> {
         None => BENCH_NEIGHBOUR_LIMITS,
     };
     let cloud = room_corner(args.points.max(16));
-    let graph = GraphPyramid::build(&cloud, &PyramidConfig::matr(limits))
+    let pyramid_config = PyramidConfig {
+        neighbour_limits: limits.to_vec(),
+        ..glass_train::pipeline::pyramid_config(&config_with_limits(&config, limits))?
+    };
+    let graph = GraphPyramid::build(&cloud, &pyramid_config)
         .context("building the bench fragment's graph pyramid")?;
     let glass = &config.model.glass;
     let has_glass = glass.lge.enabled || glass.gdc.enabled || glass.dino.enabled;
@@ -293,6 +297,13 @@ pub fn run(args: &ModelBenchArgs) -> Result<()> {
     Ok(())
 }
 
+/// `config` with `limits` as its neighbour limits (the bench's stand-in when it has none).
+fn config_with_limits(config: &MatrConfig, limits: [usize; 4]) -> MatrConfig {
+    let mut c = config.clone();
+    c.model.point_backbone.neighbour_limits = Some(limits.to_vec());
+    c
+}
+
 /// Stage times (name, median ms, peak RSS MB) of one model on one input, each stage fed the
 /// previous stages' outputs computed once, and the match checksums.
 type StageTimes = Vec<(&'static str, f64, Option<f64>)>;
@@ -376,7 +387,7 @@ fn match_checksums(m: &MatrMatches, n0: i64) -> (i64, i64, i64, i64) {
 
 /// The anchor's inputs: its config numbers, our weights (the reference's names), the image and
 /// the graph pyramid.
-fn write_anchor_inputs(dir: &Path, model: &Matr, input: &MatrInput) -> Result<()> {
+pub fn write_anchor_inputs(dir: &Path, model: &Matr, input: &MatrInput) -> Result<()> {
     let m = &model.config().model;
     let mt = &model.config().matching;
     let blocks: Vec<&str> = m
