@@ -78,26 +78,49 @@ impl KpConv {
             .reshape([m, k * c])
             .matmul(&self.weights.reshape([k * c, -1])); // (M, C_out)
 
-        // Density normalisation by the neighbours with a positive feature sum.
-        let count = neighbour_feats
-            .sum_dim_intlist(-1, false, None)
-            .gt(0.0)
-            .sum_dim_intlist(-1, false, Kind::Int64); // (M,)
-        let count = count.maximum(&count.ones_like());
+        // Density normalisation by the neighbours with a positive feature sum (a count: no
+        // gradient; the row sums are gathered instead of summing the gathered rows).
+        let count = tch::no_grad(|| {
+            let sums = s_feats.sum_dim_intlist(-1, false, None);
+            let padded = Tensor::cat(&[&sums, &sums.narrow(0, 0, 1).zeros_like()], 0);
+            let count =
+                gather_rows(&padded, neighbours)
+                    .gt(0.0)
+                    .sum_dim_intlist(-1, false, Kind::Int64); // (M,)
+            count.clamp_min(1)
+        });
         out / count.unsqueeze(1) + &self.bias
     }
 
     /// The linear influence `max(0, 1 - |(x_j - q_m) - k_k| / sigma)`, `(M, K, H)`. Point
-    /// coordinates and kernel points carry no gradient, so it is computed in place, with the
-    /// squared distance expanded as `|o|^2 - 2 o.k + |k|^2` (one matrix product instead of an
-    /// `(M, H, K, 3)` difference tensor: 5x faster at 25k points, equal to ~1e-6).
+    /// coordinates and kernel points carry no gradient. On the CPU it is one loop over the
+    /// table ([`influence_cpu`]); elsewhere tensor ops, with the squared distance expanded as
+    /// `|o|^2 - 2 o.k + |k|^2` (one matrix product instead of an `(M, H, K, 3)` difference
+    /// tensor; equal to ~1e-6).
     fn influence(&self, q_points: &Tensor, s_points: &Tensor, neighbours: &Tensor) -> Tensor {
+        let kernel = self.kernel_points.detach(); // (K, 3)
+        if q_points.device() == tch::Device::Cpu {
+            influence_cpu(q_points, s_points, neighbours, &kernel, self.sigma)
+        } else {
+            influence_ops(q_points, s_points, neighbours, &kernel, self.sigma)
+        }
+    }
+}
+
+/// [`KpConv`]'s influence in tensor ops (any device), `(M, K, H)` (a transposed view).
+fn influence_ops(
+    q_points: &Tensor,
+    s_points: &Tensor,
+    neighbours: &Tensor,
+    kernel: &Tensor,
+    sigma: f64,
+) -> Tensor {
+    {
         let pad_point = s_points.narrow(0, 0, 1).zeros_like() + SHADOW_POINT;
         let padded_points = Tensor::cat(&[s_points, &pad_point], 0); // (N + 1, 3)
         let offsets = gather_rows(&padded_points, neighbours) - q_points.unsqueeze(1); // (M, H, 3)
         let (m, h) = (offsets.size()[0], offsets.size()[1]);
-        let kernel = self.kernel_points.detach(); // (K, 3)
-        let kernel_sq = (&kernel * &kernel).sum_dim_intlist(1, false, None); // (K)
+        let kernel_sq = (kernel * kernel).sum_dim_intlist(1, false, None); // (K)
         let offsets_sq = (&offsets * &offsets).sum_dim_intlist(2, true, None); // (M, H, 1)
         let mut influence = offsets
             .view([m * h, 3])
@@ -107,11 +130,82 @@ impl KpConv {
         let _ = influence.g_add_(&offsets_sq);
         let _ = influence.g_add_(&kernel_sq);
         let _ = influence.clamp_min_(0.0).sqrt_(); // |o - k|
-        let _ = influence.g_mul_scalar_(-1.0 / self.sigma);
+        let _ = influence.g_mul_scalar_(-1.0 / sigma);
         let _ = influence.g_add_scalar_(1.0);
         let _ = influence.clamp_min_(0.0);
         influence.transpose(1, 2)
     }
+}
+
+/// [`KpConv`]'s influence on the CPU: `(M, K, H)` contiguous, the layout its batched product
+/// reads, in one pass over the neighbour table (the exact distance, as the reference computes
+/// it; pads, beyond every kernel point's reach, get 0), instead of the eight passes of the tensor
+/// ops over the `(M, H, K)` tensor.
+fn influence_cpu(
+    q_points: &Tensor,
+    s_points: &Tensor,
+    neighbours: &Tensor,
+    kernel: &Tensor,
+    sigma: f64,
+) -> Tensor {
+    let host = |t: &Tensor, kind: Kind| t.to_kind(kind).contiguous();
+    let (q, s, nb, kp) = (
+        host(q_points, Kind::Float),
+        host(s_points, Kind::Float),
+        host(neighbours, Kind::Int64),
+        host(kernel, Kind::Float),
+    );
+    let (m, h) = (nb.size()[0] as usize, nb.size()[1] as usize);
+    let (n, k) = (s.size()[0] as usize, kp.size()[0] as usize);
+    // SAFETY: the four tensors are contiguous CPU tensors of the kinds just set, with the
+    // element counts given; they live until the end of this function and nothing writes them.
+    let (q, s, nb, kp) = unsafe {
+        (
+            std::slice::from_raw_parts(q.data_ptr() as *const f32, m * 3),
+            std::slice::from_raw_parts(s.data_ptr() as *const f32, n * 3),
+            std::slice::from_raw_parts(nb.data_ptr() as *const i64, m * h),
+            std::slice::from_raw_parts(kp.data_ptr() as *const f32, k * 3),
+        )
+    };
+    // Kernel points as structure-of-arrays in lanes of 16, so that the distance of one
+    // neighbour to every kernel point is a vectorised loop.
+    const LANES: usize = 16;
+    let chunks = k.div_ceil(LANES);
+    let mut kernel_soa = vec![[[f32::INFINITY; LANES]; 3]; chunks];
+    for (ki, kk) in kp.chunks_exact(3).enumerate() {
+        for d in 0..3 {
+            kernel_soa[ki / LANES][d][ki % LANES] = kk[d];
+        }
+    }
+    let mut out = vec![0f32; m * k * h];
+    let sigma = sigma as f32;
+    for mi in 0..m {
+        let qm = &q[mi * 3..mi * 3 + 3];
+        let block = &mut out[mi * k * h..(mi + 1) * k * h];
+        for (col, &j) in nb[mi * h..(mi + 1) * h].iter().enumerate() {
+            // The pad (index n): the shadow point is beyond every kernel point's reach.
+            let Some(sj) = usize::try_from(j)
+                .ok()
+                .filter(|&j| j < n)
+                .map(|j| &s[j * 3..j * 3 + 3])
+            else {
+                continue;
+            };
+            let o = [sj[0] - qm[0], sj[1] - qm[1], sj[2] - qm[2]];
+            for (chunk, lanes) in kernel_soa.iter().enumerate() {
+                let mut w = [0f32; LANES];
+                for l in 0..LANES {
+                    let (dx, dy, dz) = (o[0] - lanes[0][l], o[1] - lanes[1][l], o[2] - lanes[2][l]);
+                    w[l] = (1.0 - (dx * dx + dy * dy + dz * dz).sqrt() / sigma).max(0.0);
+                }
+                let base = chunk * LANES;
+                for (l, &wl) in w.iter().enumerate().take(k - base) {
+                    block[(base + l) * h + col] = wl;
+                }
+            }
+        }
+    }
+    Tensor::from_slice(&out).view([m as i64, k as i64, h as i64])
 }
 
 /// The reference's 15-point disposition with a centre point (vision3d's
@@ -428,6 +522,30 @@ mod tests {
             .iter()
             .zip(b.iter().cycle())
             .any(|(o, b)| (o - b).abs() > 1e-4));
+    }
+
+    /// The CPU loop and the tensor ops (the path of other devices) give the same influence.
+    #[test]
+    fn influence_cpu_equals_the_tensor_ops() {
+        init::seed(3);
+        let (n, m, h) = (40i64, 25i64, 6i64);
+        let s_points = Tensor::from_slice(&init::uniform((n * 3) as usize, -0.1, 0.1)).view([n, 3]);
+        let q_points = s_points.narrow(0, 0, m) * 0.9;
+        let cols: Vec<i64> = init::uniform((m * h) as usize, 0.0, (n + 1) as f64)
+            .iter()
+            .map(|&x| (x as i64).min(n))
+            .collect();
+        let table = Tensor::from_slice(&cols).view([m, h]);
+        let kernel = kernel_disposition(15, 0.08, Device::Cpu);
+        let a = influence_cpu(&q_points, &s_points, &table, &kernel, 0.06);
+        let b = influence_ops(&q_points, &s_points, &table, &kernel, 0.06);
+        assert_eq!(a.size(), b.size());
+        let err = (&a - &b).abs().max().double_value(&[]);
+        assert!(err < 1e-5, "max |cpu - ops| = {err}");
+        assert!(
+            a.gt(0.0).sum(Kind::Int64).int64_value(&[]) > 100,
+            "non-trivial influence"
+        );
     }
 
     #[test]
