@@ -113,3 +113,59 @@ fn real_redkitchen_fragment_0_24_pairs_with_image_50() {
         report.pairs.len()
     );
 }
+
+/// `query_every`: every 5th frame of a block is a query image too. The first frames keep their
+/// names and pairs (a superset of the default preparation); a later query of a block pairs with
+/// `cloud_to_image = inverse(pose_of_that_frame) * pose_of_the_fragment's_first_frame`.
+#[test]
+fn real_redkitchen_more_query_images_per_fragment() {
+    let dir = tempfile::tempdir().unwrap();
+    let raw = dir.path().join("raw");
+    arrange_tree(&raw);
+    let base = PrepareConfig {
+        pixel_stride: 4,
+        ..PrepareConfig::default()
+    };
+    let one = prepare(DatasetKind::SevenScenes, &raw, &dir.path().join("one"), &base, &|_| {})
+        .unwrap();
+    let config = PrepareConfig {
+        query_every: 5,
+        ..base
+    };
+    let out = dir.path().join("five");
+    let five = prepare(DatasetKind::SevenScenes, &raw, &out, &config, &|_| {}).unwrap();
+    assert_eq!(five.summary.images, 4 * 5, "5 query images in each of the 4 blocks");
+    assert!(five.pairs.len() > one.pairs.len(), "{} vs {}", five.pairs.len(), one.pairs.len());
+    for p in &one.pairs {
+        assert!(five.pairs.contains(p), "the first-frame pair {p:?} is kept as it was");
+    }
+    let extra = five
+        .pairs
+        .iter()
+        .find(|p| p.image_frame % 25 != 0)
+        .expect("a pair of a later query image");
+    assert_eq!(extra.image_block, extra.image_frame as usize / 25);
+    assert!(extra.image_file.ends_with(&format!(
+        "color_{:03}_{:02}.jpg",
+        extra.image_block,
+        extra.image_frame % 25
+    )));
+    let real = glass_testkit::real_redkitchen_dir();
+    let pose = |f: u32| {
+        glass_data::io::read_pose(real.join(format!("frame-{f:06}.pose.txt"))).unwrap()
+    };
+    let bench = MatrBenchmark::open(&out).unwrap();
+    let entry = bench
+        .read_split("train")
+        .unwrap()
+        .into_iter()
+        .find(|e| e.image_file == extra.image_file && e.cloud_file == extra.cloud_file)
+        .unwrap();
+    let want = pose(extra.image_frame).inverse() * pose(25 * extra.fragment_block as u32);
+    assert!(entry.cloud_to_image.rotation_error_deg(&want) < 1e-9);
+    assert!(entry.cloud_to_image.translation_error_m(&want) < 1e-9);
+    let manifest: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("manifest.json")).unwrap()).unwrap();
+    assert_eq!(manifest["settings"]["query_every"], 5);
+    assert!(manifest["pairing_rule"].as_str().unwrap().contains("every 5-th frame"));
+}

@@ -435,3 +435,57 @@ pub fn evaluate_sample(
         losses,
     })
 }
+
+/// The oracle of a sample: its ground-truth pixel-point pairs as the correspondences, through
+/// the same PnP-RANSAC and metrics (no PIR): the ceiling of the pose stage on that pair, which
+/// tells a matching failure from a pose failure.
+pub fn oracle_registration(sample: &Sample, pnp: &PnpRansacOptions) -> Registration {
+    let start = Instant::now();
+    let pairs = &sample.truth_pairs;
+    let correspondences = Correspondences {
+        pixels: pairs
+            .pixels_uv
+            .iter()
+            .map(|&[u, v]| Pixel {
+                u: f64::from(u),
+                v: f64::from(v),
+            })
+            .collect(),
+        points_m: pairs
+            .point_indices
+            .iter()
+            .map(|&i| sample.cloud[i as usize])
+            .collect(),
+        scores: vec![1.0; pairs.point_indices.len()],
+    };
+    let pose = solve_pnp_ransac(
+        &correspondences.points_m,
+        &correspondences.pixels,
+        &sample.intrinsics,
+        pnp,
+    )
+    .map_err(|e| e.to_string());
+    Registration {
+        correspondences,
+        patch_pairs: Vec::new(),
+        pose,
+        network_s: 0.0,
+        pnp_s: start.elapsed().as_secs_f64(),
+    }
+}
+
+/// The oracle's metrics of a sample ([`oracle_registration`]).
+pub fn oracle_metrics(sample: &Sample, scene: &str, pnp: &PnpRansacOptions) -> PairMetrics {
+    let registration = oracle_registration(sample, pnp);
+    pair_metrics(
+        &registration,
+        &PairTruth {
+            scene,
+            depth: &sample.depth,
+            intrinsics: &sample.intrinsics,
+            cloud_to_camera: &sample.cloud_to_camera,
+            fragment_points: &sample.cloud,
+            patch_pairs: None,
+        },
+    )
+}

@@ -12,6 +12,7 @@ use glass_data::gt::augment::{augment_cloud, AugmentConfig};
 use glass_data::gt::normal_labels::{
     image_normal_labels, perturb_depth, read_pseudo_depth, NormalLabelMethod,
 };
+use glass_data::gt::pairs::PixelPointPairs;
 use glass_data::gt::{self, GtConfig, PatchGrid};
 use glass_data::matr::{MatrBenchmark, MatrPair};
 use glass_geometry::{DepthMap, Intrinsics, Se3};
@@ -115,6 +116,9 @@ pub struct Sample {
     pub cloud: Vec<[f32; 3]>,
     /// The true cloud -> camera transform of `cloud`.
     pub cloud_to_camera: Se3,
+    /// Every ground-truth pixel-point pair (the fine loss samples at most
+    /// `loss.fine.max_correspondences` of them): what an oracle matcher would return.
+    pub truth_pairs: PixelPointPairs,
 }
 
 /// The pair's network input and training targets (see the module docs). Errors name the pair.
@@ -283,6 +287,7 @@ fn build(
         intrinsics,
         cloud,
         cloud_to_camera,
+        truth_pairs: truth.pairs,
     })
 }
 

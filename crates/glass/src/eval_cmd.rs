@@ -10,18 +10,15 @@ use std::time::Instant;
 use anyhow::{Context, Result};
 use glass_data::io::{write_atomic, write_png_rgb};
 use glass_data::matr::{MatrBenchmark, MatrPair};
-use glass_geometry::metrics::{
-    EvaluationReport, FixedPoseBaseline, PairMetrics, RegistrationErrors,
-};
+use glass_geometry::metrics::{EvaluationReport, FixedPoseBaseline, PairMetrics};
 use glass_geometry::pnp::PnpRansacOptions;
-use glass_geometry::Se3;
 use glass_model::{checkpoint, Matr};
 use indicatif::{ProgressBar, ProgressStyle};
 
 use crate::pictures::truth_match_picture;
 use crate::BadInput;
 use glass_train::pipeline::{
-    pair_metrics, patch_overlaps, pnp_options, register, PairTruth, Registration,
+    evaluate_sample, oracle_metrics, pnp_options, Registration, SampleEvaluation,
 };
 use glass_train::sample::{build_sample, SampleOptions};
 
@@ -69,6 +66,11 @@ pub struct EvalArgs {
     /// give PnP-RANSAC more correspondences.
     #[arg(long)]
     pub coarse_correspondences: Option<i64>,
+    /// Also run the ground-truth pixel-point pairs through the same PnP-RANSAC and metrics
+    /// (the ceiling of the pose stage on this data: tells a matching failure from a pose
+    /// failure), printed beside the model's scores and in the JSON as `oracle`.
+    #[arg(long)]
+    pub oracle: bool,
 }
 
 /// The evaluation of one split.
@@ -78,6 +80,8 @@ pub struct Evaluation {
     pub pairs: Vec<PairMetrics>,
     /// The identity pose's scores on the same pairs.
     pub identity: FixedPoseBaseline,
+    /// With `--oracle`: the ground-truth pixel-point pairs through the same PnP-RANSAC.
+    pub oracle: Option<EvaluationReport>,
     pub seconds: f64,
     /// Mean seconds per pair in the network and in PnP-RANSAC.
     pub network_s: f64,
@@ -130,6 +134,7 @@ pub fn evaluate(
     pnp: &PnpRansacOptions,
     seed: u64,
     dump: Option<&Path>,
+    oracle: bool,
 ) -> Result<Evaluation> {
     let start = Instant::now();
     let mut pairs = read_splits(bench, split)?;
@@ -154,29 +159,22 @@ pub fn evaluate(
     };
     let mut metrics = Vec::with_capacity(pairs.len());
     let mut identity_errors = Vec::with_capacity(pairs.len());
+    let mut oracle_pairs = Vec::new();
     let (mut network_s, mut pnp_s) = (0.0, 0.0);
     for (i, pair) in pairs.iter().enumerate() {
         let sample = build_sample(bench, pair, model.config(), &options, seed, device)?;
-        let registration = register(model, &sample.input, &sample.intrinsics, pnp)?;
+        let SampleEvaluation {
+            registration,
+            metrics: m,
+            identity,
+            ..
+        } = evaluate_sample(model, &sample, &pair.scene_name, pnp, None)?;
         network_s += registration.network_s;
         pnp_s += registration.pnp_s;
-        identity_errors.push(RegistrationErrors::compute(
-            &sample.cloud,
-            &sample.cloud_to_camera,
-            &Se3::identity(),
-        ));
-        let overlaps = patch_overlaps(&sample.targets.coarse)?;
-        let m = pair_metrics(
-            &registration,
-            &PairTruth {
-                scene: &pair.scene_name,
-                depth: &sample.depth,
-                intrinsics: &sample.intrinsics,
-                cloud_to_camera: &sample.cloud_to_camera,
-                fragment_points: &sample.cloud,
-                patch_pairs: Some(&overlaps),
-            },
-        );
+        identity_errors.push(identity);
+        if oracle {
+            oracle_pairs.push(oracle_metrics(&sample, &pair.scene_name, pnp));
+        }
         if let Some(dir) = dump {
             let name = format!("pair_{i:05}.csv");
             write_atomic(
@@ -203,6 +201,7 @@ pub fn evaluate(
     bar.finish_and_clear();
     Ok(Evaluation {
         report: EvaluationReport::from_pairs(&metrics),
+        oracle: oracle.then(|| EvaluationReport::from_pairs(&oracle_pairs)),
         identity: FixedPoseBaseline::of(&identity_errors).expect("at least one pair"),
         network_s: network_s / metrics.len() as f64,
         pnp_s: pnp_s / metrics.len() as f64,
@@ -217,6 +216,9 @@ fn report_json(eval: &Evaluation) -> String {
         serde_json::to_value(&eval.report).expect("the report holds numbers and strings");
     json["identity_pose"] =
         serde_json::to_value(eval.identity).expect("the baseline holds numbers");
+    if let Some(oracle) = &eval.oracle {
+        json["oracle"] = serde_json::to_value(&oracle.mean).expect("the report holds numbers");
+    }
     serde_json::to_string_pretty(&json).expect("a JSON value")
 }
 
@@ -247,6 +249,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
         &pnp,
         args.seed,
         args.dump_correspondences.as_deref(),
+        args.oracle,
     )?;
     println!(
         "{} pairs of split {} ({}), weights {}, {:.1} s ({:.2} s network + {:.1} ms PnP per pair)",
@@ -267,6 +270,21 @@ pub fn run(args: &EvalArgs) -> Result<()> {
         id.rre_median_deg,
         id.rte_median_m
     );
+    if let Some(oracle) = &eval.oracle {
+        let m = &oracle.mean;
+        let pct =
+            |x: Option<f64>, unit: &str| x.map_or("-".to_string(), |v| format!("{v:.3}{unit}"));
+        println!(
+            "The oracle (the ground-truth pixel-point pairs through the same PnP-RANSAC) on the \
+             same pairs: IR {:.1} %, FMR {:.1} %, RR {:.1} %, RRE median {}, RTE median {} (of \
+             the registered pairs).",
+            100.0 * m.inlier_ratio,
+            100.0 * m.feature_matching_recall,
+            100.0 * m.registration_recall,
+            pct(m.rre_median_deg, " deg"),
+            pct(m.rte_median_m, " m")
+        );
+    }
     if let Some(path) = &args.json {
         write_atomic(path, report_json(&eval).as_bytes())?;
     }

@@ -72,6 +72,11 @@ pub struct PrepareArgs {
     /// rgbd-scenes-v2-scene_01).
     #[arg(long, value_delimiter = ',')]
     pub scenes: Option<Vec<String>>,
+    /// More query images per fragment block: every N-th frame of the block (N >= 1; default
+    /// only its first frame, the paper's one image per fragment). For training sets; evaluate
+    /// the paper's protocol on a benchmark prepared without it.
+    #[arg(long, value_name = "N")]
+    pub query_every: Option<usize>,
 }
 
 impl PrepareArgs {
@@ -95,6 +100,11 @@ impl PrepareArgs {
             intrinsics,
             scenes: self.scenes.clone(),
             force: self.force,
+            query_every: match self.query_every {
+                Some(0) => return Err(BadInput("--query-every 0: must be >= 1".into()).into()),
+                Some(n) => n,
+                None => 0,
+            },
             ..defaults
         })
     }

@@ -32,6 +32,7 @@ fn eval_prints_the_tables_and_writes_the_reports() {
         csv.to_str().unwrap(),
         "--dump-correspondences",
         dump.to_str().unwrap(),
+        "--oracle",
     ]));
     eprintln!("{stdout}");
     assert!(stdout.contains("synth-000"), "{stdout}");
@@ -42,6 +43,13 @@ fn eval_prints_the_tables_and_writes_the_reports() {
     // The identity pose's errors are those of the ground-truth transforms themselves (no
     // augmentation in eval): their median over the 2 pairs.
     assert!(stdout.contains("The identity pose"), "{stdout}");
+    // The oracle: the ground-truth pairs through PnP-RANSAC register (nearly) every pair, with
+    // every correspondence an inlier by construction.
+    assert!(stdout.contains("The oracle"), "{stdout}");
+    let oracle = &report["oracle"];
+    assert!(oracle["registration_recall"].as_f64().unwrap() >= 0.5, "{oracle}");
+    assert!(oracle["inlier_ratio"].as_f64().unwrap() > 0.9, "{oracle}");
+    assert!(oracle["pir_gt_membership"].is_null(), "{oracle}");
     let identity = &report["identity_pose"];
     assert_eq!(identity["pairs"], 2, "{identity}");
     let bench = glass_data::matr::MatrBenchmark::open(std::path::Path::new(&data)).unwrap();

@@ -3,7 +3,8 @@
 //! pass runs too), `tiny-glass`, 2 pairs per epoch:
 //! - 2 epochs straight, and 1 epoch then `--resume` to 2 in a second process, give the same
 //!   log rows (train and val losses, bit for bit: the CSV holds round-trip floats) and the same
-//!   final weights and optimiser moments (tensor for tensor, exactly);
+//!   final weights and optimiser moments (tensor for tensor, exactly); so do 2 epochs with the
+//!   samples built in the loop (`--prefetch 0`) instead of by the worker thread;
 //! - the label options (--depth-noise/--depth-mask, --label-depth, --labels paper) change the
 //!   normal loss and nothing else;
 //! - a non-finite loss stops with exit code 1 and keeps the last epoch's files;
@@ -88,6 +89,14 @@ fn train_resume_gives_the_losses_and_weights_of_a_straight_run() {
     let second = train(&resumed, "2", &["--resume"]);
     assert!(second.contains("epochs 2..2"), "{second}");
 
+    // Samples built in the loop (--prefetch 0) instead of by the worker: the same run.
+    let inline = dir.path().join("inline");
+    train(&inline, "2", &["--config", "tiny-glass", "--prefetch", "0"]);
+    assert_eq!(log_rows(&inline), log_rows(&straight), "--prefetch 0 vs the worker");
+    assert_same_tensors(
+        &straight.join("last.safetensors"),
+        &inline.join("last.safetensors"),
+    );
     let (a, b) = (log_rows(&straight), log_rows(&resumed));
     assert_eq!(a.len(), 2);
     assert_eq!(a, b, "the log rows (train and val losses) of both runs");

@@ -38,6 +38,13 @@ pub struct Settings {
     pub intrinsics: Option<[f64; 4]>,
     /// Only these scenes, when given.
     pub scenes: Option<Vec<String>>,
+    /// Frames between query images of a block (0: its first frame only, the paper's).
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub query_every: usize,
+}
+
+fn is_zero(n: &usize) -> bool {
+    *n == 0
 }
 
 /// How an output folder is to be treated.

@@ -11,7 +11,8 @@
 //!    camera frame of the block's first frame, then voxelised at 2.5 cm, keeping the voxels
 //!    that at least 8 full-resolution depth samples support. Written as `(N, 3)` float32
 //!    `.npy` in metres.
-//! 3. **Images.** One RGB image per block: the block's first frame, with its depth PNG.
+//! 3. **Images.** One RGB image per block: the block's first frame, with its depth PNG (with
+//!    `query_every` N, also every N-th frame of the block after it, for more training pairs).
 //! 4. **Pairs.** Every image is tried against every fragment of the *same sequence* whose
 //!    block is within `max_fragment_gap` blocks of the image's (default 10 blocks, 250
 //!    frames), except the image's own block: the image's depth is part of that fragment and
@@ -121,6 +122,10 @@ pub struct PrepareConfig {
     pub scenes: Option<Vec<String>>,
     /// Write into a non-empty output folder prepared otherwise, rewriting every file.
     pub force: bool,
+    /// Query images every this many frames of a block (0: only the block's first frame, the
+    /// paper's one image per fragment). More query images give more training pairs; the images
+    /// after the first are `color_BBB_OO` (block BBB, frame OO of it).
+    pub query_every: usize,
 }
 
 impl Default for PrepareConfig {
@@ -137,6 +142,7 @@ impl Default for PrepareConfig {
             intrinsics: None,
             scenes: None,
             force: false,
+            query_every: 0,
         }
     }
 }
@@ -203,6 +209,7 @@ impl PrepareConfig {
             max_fragment_gap: self.max_fragment_gap,
             intrinsics: self.intrinsics.map(|k| [k.fx, k.fy, k.cx, k.cy]),
             scenes: self.scenes.clone(),
+            query_every: self.query_every,
         }
     }
 }
@@ -447,8 +454,13 @@ fn write_manifest(
             s = settings.image_stride
         ),
         pairing_rule: format!(
-            "each image (first frame of a block of {f} frames) against the fragments of the \
+            "each image ({which} of a block of {f} frames) against the fragments of the \
              same sequence within {g} blocks, not its own block; kept when overlap >= {m}",
+            which = if settings.query_every == 0 {
+                "first frame".to_string()
+            } else {
+                format!("every {}-th frame", settings.query_every)
+            },
             f = settings.frames_per_fragment,
             g = settings.max_fragment_gap,
             m = settings.min_overlap
@@ -602,10 +614,22 @@ impl Job<'_> {
             built.fragments.push(record);
             clouds.push(points);
         }
-        let images: Vec<ImageRecord> = blocks
+        // The query images of every block: its first frame, and with `query_every` every
+        // that many frames after it.
+        let step = self.config.query_every;
+        let queries: Vec<(usize, usize)> = (0..blocks.len())
+            .flat_map(|block| {
+                let offsets: Vec<usize> = if step == 0 {
+                    vec![0]
+                } else {
+                    (0..self.config.frames_per_fragment).step_by(step).collect()
+                };
+                offsets.into_iter().map(move |o| (block, o))
+            })
+            .collect();
+        let images: Vec<ImageRecord> = queries
             .par_iter()
-            .enumerate()
-            .map(|(block, frames)| self.image(&id, block, &frames[0]))
+            .map(|&(block, offset)| self.image(&id, block, offset, &blocks[block][offset]))
             .collect::<Result<_>>()?;
         let (candidates, pairs) = self.pairs(seq, &id, &blocks, &clouds, &images)?;
         (self.progress)(Progress::Paired {
@@ -669,17 +693,28 @@ impl Job<'_> {
         Ok((record, points))
     }
 
-    /// Copies the image of a block (its first frame) and that frame's depth byte for byte,
+    /// Copies a query image of a block (its frame `offset`) and that frame's depth byte for byte,
     /// after checking that both decode and have the same size; on a resume, files already
     /// there are kept.
-    fn image(&self, id: &str, block: usize, frame: &RawFrame) -> Result<ImageRecord> {
+    fn image(
+        &self,
+        id: &str,
+        block: usize,
+        offset: usize,
+        frame: &RawFrame,
+    ) -> Result<ImageRecord> {
         let extension = frame
             .color_path
             .extension()
             .map(|e| e.to_string_lossy().to_ascii_lowercase())
             .unwrap_or_else(|| "png".into());
-        let image_file = format!("{id}/color_{block:03}.{extension}");
-        let depth_file = format!("{id}/depth_{block:03}.png");
+        let name = if offset == 0 {
+            format!("{block:03}")
+        } else {
+            format!("{block:03}_{offset:02}")
+        };
+        let image_file = format!("{id}/color_{name}.{extension}");
+        let depth_file = format!("{id}/depth_{name}.png");
         let data = self.out.join("data");
         let copies = [
             (&frame.color_path, data.join(&image_file)),
@@ -727,16 +762,27 @@ impl Job<'_> {
     ) -> Result<(usize, Vec<PairRecord>)> {
         let n = blocks.len();
         let gap = self.config.max_fragment_gap;
-        let candidates: Vec<(usize, usize)> = (0..n)
-            .flat_map(|i| {
+        // (query image, fragment block): every image against the fragments near its block.
+        let candidates: Vec<(usize, usize)> = images
+            .iter()
+            .enumerate()
+            .flat_map(|(q, image)| {
+                let i = image.block;
                 (0..n)
                     .filter(move |&j| j != i && i.abs_diff(j) <= gap)
-                    .map(move |j| (i, j))
+                    .map(move |j| (q, j))
             })
             .collect();
-        let depths: Vec<DepthMap> = blocks
+        let frame_of = |image: &ImageRecord| -> &RawFrame {
+            let block = blocks[image.block];
+            block
+                .iter()
+                .find(|f| f.index == image.frame)
+                .expect("an image is a frame of its block")
+        };
+        let depths: Vec<DepthMap> = images
             .par_iter()
-            .map(|frames| read_depth_png(&frames[0].depth_path, self.config.decoding, None))
+            .map(|image| read_depth_png(&frame_of(image).depth_path, self.config.decoding, None))
             .collect::<Result<_>>()?;
         let trees: Vec<KdTree3> = clouds
             .par_iter()
@@ -744,14 +790,14 @@ impl Job<'_> {
             .collect::<Result<_>>()?;
         let kept: Vec<Option<PairRecord>> = candidates
             .par_iter()
-            .map(|&(i, j)| {
+            .map(|&(q, j)| {
                 let cloud_to_image =
-                    blocks[i][0].camera_to_world.inverse() * blocks[j][0].camera_to_world;
+                    frame_of(&images[q]).camera_to_world.inverse() * blocks[j][0].camera_to_world;
                 let input = PairInput {
                     seq,
                     id,
-                    image: &images[i],
-                    image_depth: &depths[i],
+                    image: &images[q],
+                    image_depth: &depths[q],
                     fragment_block: j,
                     cloud: &clouds[j],
                     tree: &trees[j],

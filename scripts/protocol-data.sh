@@ -1,0 +1,63 @@
+#!/usr/bin/env bash
+# The data of the 7-Scenes-protocol runs (train and test in the same scenes, on other sequences):
+#   bash scripts/protocol-data.sh [WORK_DIR]      (default runs/)
+# Synthetic: 12 rooms of `glass synth --seed 1000` (3 walks of 100 frames each). Walks 1 and 2
+# train, walk 3 tests. The raw tree gives every room two scenes of one training sequence each
+# (`<room>` with walk 1, `<room>-w2` with walk 2) and walk 3 as the room's TestSplit sequence, so
+# that prepare puts walks 1-2 in train and walk 3 in test:
+#   WORK/proto-synth-q5   every 5th frame of a block a query image (training pairs; its test
+#                         split, walk 3 with 5 queries per block, is the validation during training)
+#   WORK/proto-synth      one query per block (the paper's protocol): its test split is the table.
+# Real: frames 0-699 of the 7-Scenes Red Kitchen track, frames 0-599 the training sequence and
+# 600-699 the validation sequence:
+#   WORK/proto-rk-q5      every 5th frame a query (training pairs; val: dozens of pairs)
+#   WORK/proto-rk         one query per block (the paper's count, beside it).
+# Fragments at 5 cm voxels (the demo configs' stage-0 voxel). Each step is skipped or resumed
+# when its output exists.
+set -euo pipefail
+ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+cd "$ROOT"
+source scripts/env.sh
+glass_need_release_binary
+WORK="${1:-runs}"
+SHARED="${GLASS_SHARED_DIR:-$ROOT/../shared}"
+PREP=(--voxel-m 0.05 --overlap-tolerance-m 0.075)
+mkdir -p "$WORK"
+
+[ -d "$WORK/synth-train" ] || "$GLASS" synth --out "$WORK/synth-train" --scenes 12 --seed 1000
+raw="$WORK/proto-synth-raw"
+for room in "$WORK"/synth-train/synth-*/; do
+    room="${room%/}"
+    name="$(basename "$room")"
+    for scene in "$name" "$name-w2"; do
+        mkdir -p "$raw/$scene"
+        cp "$room/camera-intrinsics.txt" "$raw/$scene/"
+        printf 'sequence1\n' > "$raw/$scene/TrainSplit.txt"
+        : > "$raw/$scene/TestSplit.txt"
+    done
+    ln -sfn "$(realpath "$room/seq-01")" "$raw/$name/seq-01"
+    ln -sfn "$(realpath "$room/seq-02")" "$raw/$name-w2/seq-01"
+    ln -sfn "$(realpath "$room/seq-03")" "$raw/$name/seq-03"
+    printf 'sequence3\n' > "$raw/$name/TestSplit.txt"
+done
+"$GLASS" prepare 7scenes --raw "$raw" --out "$WORK/proto-synth-q5" "${PREP[@]}" --query-every 5
+"$GLASS" prepare 7scenes --raw "$raw" --out "$WORK/proto-synth" "${PREP[@]}"
+cp "$WORK/proto-synth-q5/metadata/test.pkl" "$WORK/proto-synth-q5/metadata/val.pkl"
+
+rk="$WORK/proto-rk-raw/redkitchen"
+mkdir -p "$rk/seq-01" "$rk/seq-02"
+for dir in "$SHARED/data/real/7scenes-redkitchen" "$SHARED/data/real/7scenes-redkitchen-100-699"; do
+    for f in "$dir"/frame-*; do
+        n=$((10#$(basename "$f" | cut -c7-12)))
+        if [ "$n" -lt 600 ]; then seq=seq-01; else seq=seq-02; fi
+        ln -sfn "$(realpath "$f")" "$rk/$seq/$(basename "$f")"
+    done
+done
+cp "$SHARED/data/real/7scenes-redkitchen-100-699/camera-intrinsics.txt" "$rk/"
+printf 'sequence1\nsequence2\n' > "$rk/TrainSplit.txt"
+: > "$rk/TestSplit.txt"
+"$GLASS" prepare 7scenes --raw "$WORK/proto-rk-raw" --out "$WORK/proto-rk-q5" "${PREP[@]}" --query-every 5
+"$GLASS" prepare 7scenes --raw "$WORK/proto-rk-raw" --out "$WORK/proto-rk" "${PREP[@]}"
+for d in proto-synth-q5 proto-synth proto-rk-q5 proto-rk; do
+    echo "== $d"; head -n 3 "$WORK/$d/summary.txt"
+done

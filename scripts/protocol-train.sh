@@ -1,0 +1,28 @@
+#!/usr/bin/env bash
+# The training runs of the 7-Scenes protocol (data: scripts/protocol-data.sh), side by side with
+# one libtorch thread each (bit-reproducible; --resume continues exactly), every epoch's weights
+# kept (--keep-epochs) for the learning curves:
+#   WORK/t-synth-glass   configs/demo-tiny-glass.toml on the synthetic rooms (walks 1-2)
+#   WORK/t-synth-matr    its baseline configs/demo-tiny.toml (LGE and GDC off), the same way
+#   WORK/t-rk-glass      configs/demo-tiny-glass.toml on the real Red Kitchen frames 0-599
+# lr 1e-3 (x0.95 per epoch), validation on 40 pairs of the held-out walk / frames 600-699.
+#   bash scripts/protocol-train.sh [WORK_DIR] [EPOCHS]    (default runs/, 60 epochs; reruns resume)
+#   GLASS_DEVICE=cuda bash scripts/protocol-train.sh       (on a GPU)
+set -euo pipefail
+ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+cd "$ROOT"
+source scripts/env.sh
+glass_need_release_binary
+WORK="${1:-runs}"
+EPOCHS="${2:-60}"
+train() { # RUN CONFIG DATA
+    local out="$WORK/$1" resume=()
+    [ -f "$out/train_state.safetensors" ] && resume=(--resume)
+    "$GLASS" train --config "configs/$2.toml" --data "$WORK/$3" --out "$out" --epochs "$EPOCHS" \
+        --lr 1e-3 --threads 1 --max-val-pairs 40 --keep-epochs --device "${GLASS_DEVICE:-cpu}" \
+        "${resume[@]}" >> "$WORK/$1.log" 2>&1
+}
+train t-synth-glass demo-tiny-glass proto-synth-q5 &
+train t-synth-matr demo-tiny proto-synth-q5 &
+train t-rk-glass demo-tiny-glass proto-rk-q5 &
+wait
