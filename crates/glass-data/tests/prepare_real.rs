@@ -126,18 +126,36 @@ fn real_redkitchen_more_query_images_per_fragment() {
         pixel_stride: 4,
         ..PrepareConfig::default()
     };
-    let one = prepare(DatasetKind::SevenScenes, &raw, &dir.path().join("one"), &base, &|_| {})
-        .unwrap();
+    let one = prepare(
+        DatasetKind::SevenScenes,
+        &raw,
+        &dir.path().join("one"),
+        &base,
+        &|_| {},
+    )
+    .unwrap();
     let config = PrepareConfig {
         query_every: 5,
         ..base
     };
     let out = dir.path().join("five");
     let five = prepare(DatasetKind::SevenScenes, &raw, &out, &config, &|_| {}).unwrap();
-    assert_eq!(five.summary.images, 4 * 5, "5 query images in each of the 4 blocks");
-    assert!(five.pairs.len() > one.pairs.len(), "{} vs {}", five.pairs.len(), one.pairs.len());
+    assert_eq!(
+        five.summary.images,
+        4 * 5,
+        "5 query images in each of the 4 blocks"
+    );
+    assert!(
+        five.pairs.len() > one.pairs.len(),
+        "{} vs {}",
+        five.pairs.len(),
+        one.pairs.len()
+    );
     for p in &one.pairs {
-        assert!(five.pairs.contains(p), "the first-frame pair {p:?} is kept as it was");
+        assert!(
+            five.pairs.contains(p),
+            "the first-frame pair {p:?} is kept as it was"
+        );
     }
     let extra = five
         .pairs
@@ -151,9 +169,8 @@ fn real_redkitchen_more_query_images_per_fragment() {
         extra.image_frame % 25
     )));
     let real = glass_testkit::real_redkitchen_dir();
-    let pose = |f: u32| {
-        glass_data::io::read_pose(real.join(format!("frame-{f:06}.pose.txt"))).unwrap()
-    };
+    let pose =
+        |f: u32| glass_data::io::read_pose(real.join(format!("frame-{f:06}.pose.txt"))).unwrap();
     let bench = MatrBenchmark::open(&out).unwrap();
     let entry = bench
         .read_split("train")
@@ -167,5 +184,8 @@ fn real_redkitchen_more_query_images_per_fragment() {
     let manifest: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("manifest.json")).unwrap()).unwrap();
     assert_eq!(manifest["settings"]["query_every"], 5);
-    assert!(manifest["pairing_rule"].as_str().unwrap().contains("every 5-th frame"));
+    assert!(manifest["pairing_rule"]
+        .as_str()
+        .unwrap()
+        .contains("every 5-th frame"));
 }

@@ -125,17 +125,32 @@ fn read_splits(bench: &MatrBenchmark, split: &str) -> Result<Vec<MatrPair>> {
     Ok(pairs)
 }
 
-/// Evaluates `model` on `split` of `bench` (at most `max_pairs` pairs), with a progress bar.
-pub fn evaluate(
-    model: &Matr,
-    bench: &MatrBenchmark,
-    split: &str,
-    max_pairs: Option<usize>,
-    pnp: &PnpRansacOptions,
-    seed: u64,
-    dump: Option<&Path>,
-    oracle: bool,
-) -> Result<Evaluation> {
+/// What [`evaluate`] does besides running the model.
+#[derive(Debug, Clone, Copy)]
+pub struct EvalOptions<'a> {
+    /// A split, several joined by commas, or `all`.
+    pub split: &'a str,
+    /// At most this many pairs of it.
+    pub max_pairs: Option<usize>,
+    pub pnp: &'a PnpRansacOptions,
+    /// Seed of the point subsampling.
+    pub seed: u64,
+    /// Write every pair's correspondences and match picture into this folder.
+    pub dump: Option<&'a Path>,
+    /// Also score the ground-truth pairs through the same PnP-RANSAC.
+    pub oracle: bool,
+}
+
+/// Evaluates `model` on the split of `bench` that `o` names, with a progress bar.
+pub fn evaluate(model: &Matr, bench: &MatrBenchmark, o: &EvalOptions<'_>) -> Result<Evaluation> {
+    let EvalOptions {
+        split,
+        max_pairs,
+        pnp,
+        seed,
+        dump,
+        oracle,
+    } = *o;
     let start = Instant::now();
     let mut pairs = read_splits(bench, split)?;
     if let Some(n) = max_pairs {
@@ -244,12 +259,14 @@ pub fn run(args: &EvalArgs) -> Result<()> {
     let eval = evaluate(
         &model,
         &bench,
-        &args.split,
-        args.max_pairs,
-        &pnp,
-        args.seed,
-        args.dump_correspondences.as_deref(),
-        args.oracle,
+        &EvalOptions {
+            split: &args.split,
+            max_pairs: args.max_pairs,
+            pnp: &pnp,
+            seed: args.seed,
+            dump: args.dump_correspondences.as_deref(),
+            oracle: args.oracle,
+        },
     )?;
     println!(
         "{} pairs of split {} ({}), weights {}, {:.1} s ({:.2} s network + {:.1} ms PnP per pair)",

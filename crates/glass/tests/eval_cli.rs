@@ -47,7 +47,10 @@ fn eval_prints_the_tables_and_writes_the_reports() {
     // every correspondence an inlier by construction.
     assert!(stdout.contains("The oracle"), "{stdout}");
     let oracle = &report["oracle"];
-    assert!(oracle["registration_recall"].as_f64().unwrap() >= 0.5, "{oracle}");
+    assert!(
+        oracle["registration_recall"].as_f64().unwrap() >= 0.5,
+        "{oracle}"
+    );
     assert!(oracle["inlier_ratio"].as_f64().unwrap() > 0.9, "{oracle}");
     assert!(oracle["pir_gt_membership"].is_null(), "{oracle}");
     let identity = &report["identity_pose"];

@@ -92,7 +92,11 @@ fn train_resume_gives_the_losses_and_weights_of_a_straight_run() {
     // Samples built in the loop (--prefetch 0) instead of by the worker: the same run.
     let inline = dir.path().join("inline");
     train(&inline, "2", &["--config", "tiny-glass", "--prefetch", "0"]);
-    assert_eq!(log_rows(&inline), log_rows(&straight), "--prefetch 0 vs the worker");
+    assert_eq!(
+        log_rows(&inline),
+        log_rows(&straight),
+        "--prefetch 0 vs the worker"
+    );
     assert_same_tensors(
         &straight.join("last.safetensors"),
         &inline.join("last.safetensors"),
