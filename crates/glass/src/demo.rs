@@ -54,9 +54,12 @@ pub struct DemoArgs {
     /// Weights for the learned demo (default: the bundled ones, when this build has them).
     #[arg(long)]
     pub weights: Option<PathBuf>,
-    /// Seed of the learned demo's synthetic room.
-    #[arg(long, default_value_t = crate::demo_register::DEMO_SCENE_SEED)]
+    /// Seed of the learned demo's synthetic rooms (the bundled weights' training rooms).
+    #[arg(long, default_value_t = crate::demo_register::DEMO_ROOMS_SEED)]
     pub seed: u64,
+    /// The room (0-11) whose third walk, never trained on, the learned demo registers.
+    #[arg(long, default_value_t = crate::demo_register::DEMO_ROOM)]
+    pub room: u32,
 }
 
 /// What the demo measured.
@@ -102,7 +105,7 @@ pub fn run(args: &DemoArgs) -> Result<()> {
 }
 
 fn run_learned(args: &DemoArgs, weights: &Path) -> Result<()> {
-    let r = crate::demo_register::run(weights, &args.out, args.seed, args.json)?;
+    let r = crate::demo_register::run(weights, &args.out, args.seed, args.room, args.json)?;
     if args.json {
         println!("{}", serde_json::to_string(&r)?);
         return Ok(());

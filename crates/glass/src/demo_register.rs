@@ -1,7 +1,8 @@
-//! The learned `glass demo`: renders a new synthetic room (a seed the bundled weights never
-//! saw), prepares it into benchmark pairs as `glass prepare 7scenes` does, registers the pair
-//! with the most overlap with the network and PnP-RANSAC, prints the errors against the
-//! ground truth and writes the match and projection pictures.
+//! The learned `glass demo`: renders a walk the bundled weights never saw (the third walk of a
+//! room of their training rooms, the 7-Scenes protocol: same scenes, other sequences), prepares
+//! it into benchmark pairs as `glass prepare 7scenes` does, registers the pair with the most
+//! overlap with the network and PnP-RANSAC, prints the errors against the ground truth and
+//! writes the match and projection pictures.
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -29,15 +30,19 @@ pub fn bundled_weights() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/demo-tiny-glass.safetensors")
 }
 
-/// Seed of the demo's room: not a seed of the training rooms (1000, 2000) or the held-out ones
-/// (5000) of `scripts/demo-weights.sh`.
-pub const DEMO_SCENE_SEED: u64 = 424_242;
+/// Seed of the synthetic rooms of the bundled weights (`scripts/protocol-data.sh`: 12 rooms of
+/// `glass synth --seed 1000`, walks 1-2 trained on, walk 3 held out).
+pub const DEMO_ROOMS_SEED: u64 = 1000;
+/// The demo's room of them (0-based) and its held-out walk (0-based: walk 3).
+pub const DEMO_ROOM: u32 = 0;
+const HELD_OUT_WALK: u32 = 2;
 
 /// What the learned demo measured.
 #[derive(Debug, Serialize)]
 pub struct RegisterDemoReport {
     pub weights: PathBuf,
     pub scene_seed: u64,
+    pub room: u32,
     pub image: String,
     pub cloud: String,
     pub overlap: f64,
@@ -54,20 +59,17 @@ pub struct RegisterDemoReport {
     pub network_s: f64,
 }
 
-/// Renders the demo's synthetic room of `seed` (one walk of 75 frames) into `raw` and prepares
-/// it into `prepared` as `glass prepare 7scenes` does, with fragments at `config`'s stage-0
-/// voxel and pixels overlapping points within the radius of its ground truth: the settings its
-/// training benchmark was prepared with (scripts/demo-weights.sh).
-pub fn demo_room(raw: &Path, prepared: &Path, config: &MatrConfig, seed: u64) -> Result<()> {
-    let synth = SynthConfig {
-        scenes: 1,
-        frames_per_scene: 75,
-        sequences: 1,
-        seed,
-        sensor: SensorOptions::default(),
-        ..SynthConfig::default()
-    };
-    write_dataset(raw, &synth, false, &|| {}).context("rendering the demo scene")?;
+/// Renders the walks `synth` asks for into `raw` and prepares them into `prepared` as `glass
+/// prepare 7scenes` does, with fragments at `config`'s stage-0 voxel and pixels overlapping
+/// points within the radius of its ground truth: the settings its training benchmark was
+/// prepared with (scripts/protocol-data.sh).
+pub fn demo_room(
+    raw: &Path,
+    prepared: &Path,
+    config: &MatrConfig,
+    synth: &SynthConfig,
+) -> Result<()> {
+    write_dataset(raw, synth, false, &|| {}).context("rendering the demo scene")?;
     let prepare_config = PrepareConfig {
         pixel_stride: 2,
         voxel_m: config.model.point_backbone.base_voxel_size as f32,
@@ -88,8 +90,28 @@ pub fn demo_room(raw: &Path, prepared: &Path, config: &MatrConfig, seed: u64) ->
     Ok(())
 }
 
+/// The held-out walk (walk 3) of room `room` of the rooms of `seed` (`glass synth --seed SEED
+/// --scenes 12`, 3 walks of 100 frames each), alone.
+pub fn held_out_walk(seed: u64, room: u32) -> SynthConfig {
+    SynthConfig {
+        scenes: 12,
+        frames_per_scene: 300,
+        sequences: 3,
+        seed,
+        sensor: SensorOptions::default(),
+        only_walk: Some((room, HELD_OUT_WALK)),
+        ..SynthConfig::default()
+    }
+}
+
 /// Runs the learned demo into `out` with `weights`.
-pub fn run(weights: &Path, out: &Path, seed: u64, quiet: bool) -> Result<RegisterDemoReport> {
+pub fn run(
+    weights: &Path,
+    out: &Path,
+    seed: u64,
+    room: u32,
+    quiet: bool,
+) -> Result<RegisterDemoReport> {
     let start = Instant::now();
     crate::require_file("--weights", weights)?;
     tch::set_num_threads(1);
@@ -102,12 +124,19 @@ pub fn run(weights: &Path, out: &Path, seed: u64, quiet: bool) -> Result<Registe
             eprintln!("{m}");
         }
     };
-    say(&format!("rendering a synthetic room (seed {seed})"));
+    say(&format!(
+        "rendering walk 3 of room {room} of the synthetic rooms of seed {seed} (the walk the \
+         bundled weights were not trained on)"
+    ));
     say("fusing fragments and pairing them with images (glass prepare 7scenes)");
     let model_config = model.config();
-    demo_room(&raw, &prepared, model_config, seed)?;
+    let synth = held_out_walk(seed, room);
+    synth
+        .validate()
+        .map_err(|e| BadInput(format!("--room {room}: {e}")))?;
+    demo_room(&raw, &prepared, model_config, &synth)?;
     let bench = MatrBenchmark::open(&prepared)?;
-    let pairs = bench.read_split("train")?;
+    let pairs = bench.read_split("test")?;
     let pair = pairs
         .iter()
         .max_by(|a, b| a.overlap.total_cmp(&b.overlap))
@@ -148,6 +177,7 @@ pub fn run(weights: &Path, out: &Path, seed: u64, quiet: bool) -> Result<Registe
     Ok(RegisterDemoReport {
         weights: weights.to_path_buf(),
         scene_seed: seed,
+        room,
         image: pair.image_file.clone(),
         cloud: pair.cloud_file.clone(),
         overlap: pair.overlap,

@@ -50,6 +50,10 @@ pub struct SynthConfig {
     pub sensor: SensorOptions,
     /// Texture and shadow-map resolution ([`SceneDetail::FULL`] unless testing).
     pub detail: SceneDetail,
+    /// Render only this walk: `(scene, sequence)`, 0-based, of the dataset these settings make
+    /// (the same frames as in the whole dataset: a room and its walks depend on the seed and
+    /// their indices only); its split file lists just that sequence.
+    pub only_walk: Option<(u32, u32)>,
 }
 
 impl Default for SynthConfig {
@@ -66,6 +70,7 @@ impl Default for SynthConfig {
             intrinsics: Intrinsics::KINECT_V1,
             sensor: SensorOptions::default(),
             detail: SceneDetail::FULL,
+            only_walk: None,
         }
     }
 }
@@ -94,6 +99,17 @@ impl SynthConfig {
                 "at most {} frames per sequence",
                 MAX_FRAMES_PER_SEQUENCE - 1
             ));
+        }
+        if let Some((scene, sequence)) = self.only_walk {
+            if scene >= self.scenes || sequence >= self.sequences {
+                return bad(format!(
+                    "walk {} of room {} is not in {} rooms of {} walks",
+                    sequence + 1,
+                    scene,
+                    self.scenes,
+                    self.sequences
+                ));
+            }
         }
         if self.width < 8 || self.height < 8 || self.width > 8192 || self.height > 8192 {
             return bad(format!(
@@ -240,10 +256,16 @@ fn render_scenes(
     };
     let mut steps = (0.0f64, 0usize);
     for scene_index in 0..config.scenes {
+        if config.only_walk.is_some_and(|(s, _)| s != scene_index) {
+            continue;
+        }
         let scene_dir = out.join(scene_name(scene_index));
         let scene = random_scene_with_detail(config.seed, scene_index, config.detail);
         write_scene_files(&scene_dir, config)?;
         for sequence in 0..config.sequences {
+            if config.only_walk.is_some_and(|(_, q)| q != sequence) {
+                continue;
+            }
             let job = SequenceJob {
                 scene: &scene,
                 scene_dir: &scene_dir,
@@ -298,6 +320,7 @@ fn write_scene_files(scene_dir: &Path, config: &SynthConfig) -> Result<()> {
     )?;
     let split = |test: bool| -> String {
         (0..config.sequences)
+            .filter(|&q| config.only_walk.is_none_or(|(_, only)| only == q))
             .filter(|&q| config.is_test_sequence(q) == test)
             .map(|q| format!("sequence{}\n", q + 1))
             .collect()
@@ -520,7 +543,10 @@ fn settings_text(config: &SynthConfig) -> String {
         config.intrinsics.cy,
         config.sensor.image_effects,
         config.sensor.depth_noise,
-    )
+    ) + &config
+        .only_walk
+        .map(|(scene, seq)| format!("only: {} {}\n", scene_name(scene), sequence_name(seq)))
+        .unwrap_or_default()
 }
 
 /// Reads a few written frames back (through [`FrameFolder`], as any reader would) and writes
@@ -528,9 +554,16 @@ fn settings_text(config: &SynthConfig) -> String {
 /// the middle of the last sequence).
 fn write_contact_sheet(out: &Path, config: &SynthConfig, path: &Path) -> Result<()> {
     let mut frames = Vec::new();
-    for scene_index in 0..config.scenes.min(4) {
-        let last = config.sequences - 1;
-        let picks = [(0, 0), (last, config.sequence_frames(last) / 2)];
+    // The first and the middle frame of a room's first and last walk; of one walk alone, its
+    // first and middle frame.
+    let rooms: Vec<(u32, [u32; 2])> = match config.only_walk {
+        Some((scene, sequence)) => vec![(scene, [sequence, sequence])],
+        None => (0..config.scenes.min(4))
+            .map(|s| (s, [0, config.sequences - 1]))
+            .collect(),
+    };
+    for (scene_index, [first, last]) in rooms {
+        let picks = [(first, 0), (last, config.sequence_frames(last) / 2)];
         for (sequence, index) in picks {
             let dir = out
                 .join(scene_name(scene_index))

@@ -1,6 +1,8 @@
 //! `glass bench model`: forward time of the network per stage (image backbone, point backbone,
 //! transformer, image pyramid, matching) and of the whole forward, median of `--runs` after one
-//! warm-up, with the peak resident memory of each measurement.
+//! warm-up, with the peak resident memory of each measurement; and `register_total`, what
+//! `glass register` takes end to end (the image and the cloud in, the pose out: the network input
+//! with its graph pyramid, the forward, PnP-RANSAC; no anchor: the reference runs PnP offline).
 //!
 //! Input: a 480x640 grey/RGB image with a seeded random texture and a seeded synthetic room
 //! corner (floor and two walls of 2.5 m, `--points` points, 25k by default: the density of a
@@ -215,6 +217,22 @@ pub fn run(args: &ModelBenchArgs) -> Result<()> {
         (stages, sums, None)
     };
     results.extend(stages);
+    // End to end, as `glass register` runs: the image bytes and the cloud in, the pose out
+    // (network input with the graph pyramid and normals, forward, PnP-RANSAC).
+    let picture =
+        image::RgbImage::from_raw(w as u32, h as u32, rgb.clone()).context("the bench image")?;
+    let k = glass_train::pipeline::scale_intrinsics(
+        &glass_geometry::Intrinsics::KINECT_V1,
+        (640, 480),
+        (w, h),
+    )?;
+    let pnp = glass_train::pipeline::pnp_options(false, SEED);
+    let (ms, peak) = measure(args.runs, device, || -> Result<()> {
+        let (_, input) = glass_train::pipeline::network_input(&picture, &cloud, &config, device)?;
+        glass_train::pipeline::register(&model, &input, &k, &pnp)?;
+        Ok(())
+    });
+    results.push(("register_total", ms, peak));
 
     let anchor = if args.no_anchor || device != Device::Cpu {
         None

@@ -45,7 +45,7 @@ const PARTS: [&str; 7] = [
     "optimizer",
 ];
 
-/// The demo room of the bench (the learned demo's default scene seed).
+/// The bench's room: one walk of 75 frames of a room of this seed.
 const ROOM_SEED: u64 = 424_242;
 
 #[derive(Debug, Clone, clap::Args)]
@@ -328,7 +328,14 @@ pub fn run(args: &TrainBenchArgs) -> Result<()> {
     // The demo line: a pair of a synthetic room, a new sample (augmented) every step.
     let work = tempfile::tempdir().context("a temporary folder for the bench room")?;
     let (raw, prepared) = (work.path().join("raw"), work.path().join("prepared"));
-    crate::demo_register::demo_room(&raw, &prepared, &config, ROOM_SEED)?;
+    let synth = glass_data::synth::SynthConfig {
+        scenes: 1,
+        frames_per_scene: 75,
+        sequences: 1,
+        seed: ROOM_SEED,
+        ..glass_data::synth::SynthConfig::default()
+    };
+    crate::demo_register::demo_room(&raw, &prepared, &config, &synth)?;
     let bench = MatrBenchmark::open(&prepared)?;
     let pairs = bench.read_split("train")?;
     let pair = pairs
