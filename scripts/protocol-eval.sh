@@ -1,0 +1,39 @@
+#!/usr/bin/env bash
+# The tables of the 7-Scenes-protocol runs (scripts/protocol-train.sh) at one epoch, each with the
+# identity pose and the oracle (the ground-truth pairs through the same PnP-RANSAC) beside it:
+#   bash scripts/protocol-eval.sh [WORK_DIR] [EPOCH]     (default runs/, the last finished epoch)
+# 1. synthetic, held-out walk 3 of the training rooms: the paper's one query per fragment
+#    (proto-synth, test) and every 5th frame (proto-synth-q5, test), GLASS and its baseline;
+# 2. synthetic, rooms never seen: 4 rooms of seed 5000 (rendered and prepared here once);
+# 3. Red Kitchen frames 600-699: every 5th frame (proto-rk-q5, val) and one query per fragment
+#    (proto-rk, val, the paper's count).
+# Reports go to WORK/eval-EPOCH/<run>-<data>.{txt,json}.
+set -euo pipefail
+ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+cd "$ROOT"
+source scripts/env.sh
+glass_need_release_binary
+WORK="${1:-runs}"
+last_epoch() { tail -n 1 "$WORK/$1/log.csv" | cut -d, -f1; }
+EPOCH="${2:-$(last_epoch t-synth-glass)}"
+PREP=(--voxel-m 0.05 --overlap-tolerance-m 0.075)
+[ -d "$WORK/synth-heldout" ] || nice "$GLASS" synth --out "$WORK/synth-heldout" --scenes 4 --seed 5000
+[ -f "$WORK/proto-new-rooms/metadata/test.pkl" ] || nice "$GLASS" prepare 7scenes --raw "$WORK/synth-heldout" --out "$WORK/proto-new-rooms" "${PREP[@]}"
+out="$WORK/eval-$EPOCH"
+mkdir -p "$out"
+ev() { # RUN DATA SPLIT [EPOCH]
+    local epoch="${4:-$EPOCH}"
+    local weights="$WORK/$1/$(printf 'epoch-%03d.safetensors' "$epoch")"
+    [ -f "$weights" ] || { echo "no $weights"; return; }
+    "$GLASS" eval --weights "$weights" --data "$WORK/$2" --split "$3" --oracle --threads 1 \
+        --json "$out/$1-$2-$3.json" > "$out/$1-$2-$3.txt" 2>&1
+    echo "== $1 epoch $epoch on $2 ($3)"; grep -E "^\| mean|identity|oracle|pairs of split" "$out/$1-$2-$3.txt"
+}
+for run in t-synth-glass t-synth-matr; do
+    ev "$run" proto-synth test
+    ev "$run" proto-synth-q5 test
+    ev "$run" proto-new-rooms all
+done
+rk_epoch="${RK_EPOCH:-$(last_epoch t-rk-glass)}"
+ev t-rk-glass proto-rk-q5 val "$rk_epoch"
+ev t-rk-glass proto-rk val "$rk_epoch"
