@@ -302,14 +302,22 @@ pub fn register_matches(
 }
 
 /// PnP-RANSAC settings of the commands: ours (Lambda Twist, SPRT, local optimisation) or, with
-/// `opencv`, the paper's `cv2.solvePnPRansac` call; seeded.
-pub fn pnp_options(opencv: bool, seed: u64) -> PnpRansacOptions {
+/// `opencv`, the paper's `cv2.solvePnPRansac` call; seeded. The reprojection threshold is the
+/// paper's 8 px unless `threshold_px` (pixels of the network image) overrides it: 8 px stays
+/// the default at the small image sizes too, where on the Red Kitchen frames 600-699 scaling
+/// it to the width (1.6 px at 128) lost half the registrations (README, "Training on this
+/// machine").
+pub fn pnp_options(opencv: bool, seed: u64, threshold_px: Option<f64>) -> PnpRansacOptions {
     let base = if opencv {
         PnpRansacOptions::opencv_compatible()
     } else {
         PnpRansacOptions::default()
     };
-    PnpRansacOptions { seed, ..base }
+    PnpRansacOptions {
+        seed,
+        reproj_threshold_px: threshold_px.unwrap_or(base.reproj_threshold_px),
+        ..base
+    }
 }
 
 /// The ground-truth patch pairs of a training target as the metrics take them.
@@ -488,4 +496,23 @@ pub fn oracle_metrics(sample: &Sample, scene: &str, pnp: &PnpRansacOptions) -> P
             patch_pairs: None,
         },
     )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn pnp_options_keep_the_papers_threshold_unless_told() {
+        for opencv in [false, true] {
+            let paper = pnp_options(opencv, 3, None);
+            assert_eq!(paper.reproj_threshold_px, 8.0);
+            assert_eq!(paper.seed, 3);
+            let told = pnp_options(opencv, 3, Some(12.5));
+            assert_eq!(told.reproj_threshold_px, 12.5);
+            // Only the threshold moves: the sampler is still the one `opencv` picks.
+            assert_eq!(told.mode, paper.mode);
+            assert_eq!(told.confidence, paper.confidence);
+        }
+    }
 }

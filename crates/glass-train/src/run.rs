@@ -528,7 +528,7 @@ fn validate(
         augment: false,
         ..opts.clone()
     };
-    let pnp = pnp_options(false, seed);
+    let pnp = pnp_options(false, seed, None);
     let mut sum = LossTerms::default();
     let mut metrics: Vec<PairMetrics> = Vec::with_capacity(pairs.len());
     std::thread::scope(|scope| -> Result<()> {

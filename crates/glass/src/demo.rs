@@ -51,15 +51,31 @@ pub struct DemoArgs {
     /// The geometry demo on the real frames even when weights are available.
     #[arg(long)]
     pub geometry: bool,
-    /// Weights for the learned demo (default: the bundled ones, when this build has them).
+    /// Weights for the learned demo (default: the bundled ones of --scene, when this build has
+    /// them).
     #[arg(long)]
     pub weights: Option<PathBuf>,
+    /// What the learned demo registers: the real Red Kitchen frames 600-699, held out from the
+    /// bundled Red Kitchen model's training (frames 0-599; the default when that model is
+    /// bundled), or walk 3 of a synthetic training room (--seed, --room), held out from the
+    /// bundled synthetic model's training.
+    #[arg(long, value_enum)]
+    pub scene: Option<DemoSceneKind>,
     /// Seed of the learned demo's synthetic rooms (the bundled weights' training rooms).
     #[arg(long, default_value_t = crate::demo_register::DEMO_ROOMS_SEED)]
     pub seed: u64,
     /// The room (0-11) whose third walk, never trained on, the learned demo registers.
     #[arg(long, default_value_t = crate::demo_register::DEMO_ROOM)]
     pub room: u32,
+}
+
+/// The data of the learned demo.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum DemoSceneKind {
+    /// Real Red Kitchen frames 600-699 (shared/data/real/7scenes-redkitchen-100-699).
+    Redkitchen,
+    /// Walk 3 of a synthetic room.
+    Synthetic,
 }
 
 /// What the demo measured.
@@ -91,30 +107,50 @@ struct StageSeconds {
 
 pub fn run(args: &DemoArgs) -> Result<()> {
     if !args.geometry {
-        let bundled = crate::demo_register::bundled_weights();
+        use crate::demo_register::{bundled_redkitchen_weights, bundled_weights};
+        let kind = args
+            .scene
+            .unwrap_or(if bundled_redkitchen_weights().is_file() {
+                DemoSceneKind::Redkitchen
+            } else {
+                DemoSceneKind::Synthetic
+            });
+        let bundled = match kind {
+            DemoSceneKind::Redkitchen => bundled_redkitchen_weights(),
+            DemoSceneKind::Synthetic => bundled_weights(),
+        };
         let weights = args
             .weights
             .clone()
             .or_else(|| bundled.is_file().then_some(bundled));
         if let Some(weights) = weights {
-            return run_learned(args, &weights);
+            return run_learned(args, kind, &weights);
         }
         progress(args, "no bundled weights in this build: the geometry demo");
     }
     run_geometry(args)
 }
 
-fn run_learned(args: &DemoArgs, weights: &Path) -> Result<()> {
-    let r = crate::demo_register::run(weights, &args.out, args.seed, args.room, args.json)?;
+fn run_learned(args: &DemoArgs, kind: DemoSceneKind, weights: &Path) -> Result<()> {
+    let scene = match kind {
+        DemoSceneKind::Synthetic => crate::demo_register::DemoScene::Synthetic {
+            seed: args.seed,
+            room: args.room,
+        },
+        DemoSceneKind::Redkitchen => crate::demo_register::DemoScene::RedKitchen {
+            frames: shared_data_dir("data/real/7scenes-redkitchen-100-699")?,
+        },
+    };
+    let r = crate::demo_register::run(weights, &args.out, &scene, args.json)?;
     if args.json {
         println!("{}", serde_json::to_string(&r)?);
         return Ok(());
     }
     println!(
-        "registered {} to {} (synthetic room, seed {}, overlap {:.2}) with {}",
+        "registered {} to {} ({}, overlap {:.2}) with {}",
         r.image,
         r.cloud,
-        r.scene_seed,
+        r.scene,
         r.overlap,
         r.weights.display()
     );
@@ -286,7 +322,13 @@ fn print_report(args: &DemoArgs, r: &DemoReport) -> Result<()> {
 /// The real frames beside the repository: $GLASS_SHARED_DIR, else the first `shared/` found above
 /// the working directory or the executable.
 pub(crate) fn default_frames_dir() -> Result<PathBuf> {
-    let relative = Path::new("data/real/7scenes-redkitchen");
+    shared_data_dir("data/real/7scenes-redkitchen")
+}
+
+/// `shared/<relative>`: under $GLASS_SHARED_DIR, else in the first `shared/` found above the
+/// working directory or the executable that has it.
+pub(crate) fn shared_data_dir(relative: &str) -> Result<PathBuf> {
+    let relative = Path::new(relative);
     if let Some(shared) = std::env::var_os("GLASS_SHARED_DIR") {
         return Ok(PathBuf::from(shared).join(relative));
     }

@@ -14,7 +14,6 @@ use glass_data::prepare::overlap::OverlapParams;
 use glass_data::prepare::{prepare, DatasetKind, PrepareConfig};
 use glass_data::synth::{write_dataset, SensorOptions, SynthConfig};
 use glass_geometry::metrics::RegistrationErrors;
-use glass_geometry::pnp::PnpRansacOptions;
 use glass_model::{checkpoint, MatrConfig};
 use serde::Serialize;
 use tch::Device;
@@ -24,11 +23,29 @@ use crate::BadInput;
 use glass_train::pipeline::register;
 use glass_train::sample::{build_sample, SampleOptions};
 
-/// The bundled weights: tiny-glass trained on `glass synth` rooms (see README, "Bundled
-/// weights"), looked up in the source tree the binary was built from.
+/// The bundled synthetic model: demo-tiny-glass trained on walks 1-2 of 12 `glass synth` rooms
+/// (README, "Training on this machine"), looked up in the source tree the binary was built
+/// from.
 pub fn bundled_weights() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/demo-tiny-glass.safetensors")
 }
+
+/// The bundled Red Kitchen model: demo-tiny-glass trained on the real frames 0-599.
+pub fn bundled_redkitchen_weights() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/redkitchen-tiny-glass.safetensors")
+}
+
+/// Which held-out data the learned demo registers.
+#[derive(Debug, Clone)]
+pub enum DemoScene {
+    /// Walk 3 of room `room` of the synthetic rooms of `seed`.
+    Synthetic { seed: u64, room: u32 },
+    /// The real Red Kitchen frames 600-699 in `frames` (frame-000600.* .. frame-000699.*).
+    RedKitchen { frames: PathBuf },
+}
+
+/// The Red Kitchen frames the demo registers: the validation part of the track.
+const REDKITCHEN_FRAMES: std::ops::Range<u32> = 600..700;
 
 /// Seed of the synthetic rooms of the bundled weights (`scripts/protocol-data.sh`: 12 rooms of
 /// `glass synth --seed 1000`, walks 1-2 trained on, walk 3 held out).
@@ -41,8 +58,8 @@ const HELD_OUT_WALK: u32 = 2;
 #[derive(Debug, Serialize)]
 pub struct RegisterDemoReport {
     pub weights: PathBuf,
-    pub scene_seed: u64,
-    pub room: u32,
+    /// What was registered (the held-out data).
+    pub scene: String,
     pub image: String,
     pub cloud: String,
     pub overlap: f64,
@@ -70,7 +87,21 @@ pub fn demo_room(
     synth: &SynthConfig,
 ) -> Result<()> {
     write_dataset(raw, synth, false, &|| {}).context("rendering the demo scene")?;
-    let prepare_config = PrepareConfig {
+    prepare(
+        DatasetKind::SevenScenes,
+        raw,
+        prepared,
+        &prepare_config(config),
+        &|_| {},
+    )
+    .context("preparing the demo scene")?;
+    Ok(())
+}
+
+/// Fragments at `config`'s stage-0 voxel, pixels overlapping points within the radius of its
+/// ground truth (the settings of its training data), every 2nd pixel fused (faster).
+fn prepare_config(config: &MatrConfig) -> PrepareConfig {
+    PrepareConfig {
         pixel_stride: 2,
         voxel_m: config.model.point_backbone.base_voxel_size as f32,
         overlap: OverlapParams {
@@ -78,15 +109,45 @@ pub fn demo_room(
             ..OverlapParams::default()
         },
         ..PrepareConfig::default()
-    };
+    }
+}
+
+/// A 7-Scenes raw tree of the Red Kitchen frames 600-699 of `frames` (links) in `raw`, prepared
+/// into `prepared` at the model's voxel (one query image per fragment, the paper's).
+fn redkitchen_pairs(frames: &Path, raw: &Path, prepared: &Path, config: &MatrConfig) -> Result<()> {
+    let seq = raw.join("redkitchen").join("seq-01");
+    std::fs::create_dir_all(&seq).with_context(|| format!("creating {}", seq.display()))?;
+    for f in REDKITCHEN_FRAMES {
+        for suffix in ["color.jpg", "depth.png", "pose.txt"] {
+            let name = format!("frame-{f:06}.{suffix}");
+            let source = frames.join(&name);
+            if !source.is_file() {
+                return Err(BadInput(format!(
+                    "{}: missing {name} (the Red Kitchen frames 600-699 of \
+                     shared/data/real/7scenes-redkitchen-100-699)",
+                    frames.display()
+                ))
+                .into());
+            }
+            std::os::unix::fs::symlink(&source, seq.join(&name))
+                .with_context(|| format!("linking {}", source.display()))?;
+        }
+    }
+    std::fs::copy(
+        frames.join("camera-intrinsics.txt"),
+        raw.join("redkitchen/camera-intrinsics.txt"),
+    )
+    .with_context(|| format!("{}: camera-intrinsics.txt", frames.display()))?;
+    std::fs::write(raw.join("redkitchen/TrainSplit.txt"), "sequence1\n")?;
+    std::fs::write(raw.join("redkitchen/TestSplit.txt"), "")?;
     prepare(
         DatasetKind::SevenScenes,
         raw,
         prepared,
-        &prepare_config,
+        &prepare_config(config),
         &|_| {},
     )
-    .context("preparing the demo scene")?;
+    .context("preparing the Red Kitchen frames")?;
     Ok(())
 }
 
@@ -108,8 +169,7 @@ pub fn held_out_walk(seed: u64, room: u32) -> SynthConfig {
 pub fn run(
     weights: &Path,
     out: &Path,
-    seed: u64,
-    room: u32,
+    scene: &DemoScene,
     quiet: bool,
 ) -> Result<RegisterDemoReport> {
     let start = Instant::now();
@@ -124,31 +184,58 @@ pub fn run(
             eprintln!("{m}");
         }
     };
-    say(&format!(
-        "rendering walk 3 of room {room} of the synthetic rooms of seed {seed} (the walk the \
-         bundled weights were not trained on)"
-    ));
-    say("fusing fragments and pairing them with images (glass prepare 7scenes)");
     let model_config = model.config();
-    let synth = held_out_walk(seed, room);
-    synth
-        .validate()
-        .map_err(|e| BadInput(format!("--room {room}: {e}")))?;
-    demo_room(&raw, &prepared, model_config, &synth)?;
+    let (split, scene_name) = match scene {
+        DemoScene::Synthetic { seed, room } => {
+            say(&format!(
+                "rendering walk 3 of room {room} of the synthetic rooms of seed {seed} (a walk \
+                 the bundled synthetic model was not trained on)"
+            ));
+            let synth = held_out_walk(*seed, *room);
+            synth
+                .validate()
+                .map_err(|e| BadInput(format!("--room {room}: {e}")))?;
+            say("fusing fragments and pairing them with images (glass prepare 7scenes)");
+            demo_room(&raw, &prepared, model_config, &synth)?;
+            (
+                "test",
+                format!("synthetic room {room} of seed {seed}, walk 3"),
+            )
+        }
+        DemoScene::RedKitchen { frames } => {
+            say(&format!(
+                "fusing fragments of the real Red Kitchen frames {}-{} of {} (frames the bundled \
+                 Red Kitchen model was not trained on) and pairing them with images",
+                REDKITCHEN_FRAMES.start,
+                REDKITCHEN_FRAMES.end - 1,
+                frames.display()
+            ));
+            redkitchen_pairs(frames, &raw, &prepared, model_config)?;
+            (
+                "train",
+                format!(
+                    "real Red Kitchen frames {}-{}",
+                    REDKITCHEN_FRAMES.start,
+                    REDKITCHEN_FRAMES.end - 1
+                ),
+            )
+        }
+    };
     let bench = MatrBenchmark::open(&prepared)?;
-    let pairs = bench.read_split("test")?;
+    let pairs = bench.read_split(split)?;
     let pair = pairs
         .iter()
         .max_by(|a, b| a.overlap.total_cmp(&b.overlap))
-        .ok_or_else(|| anyhow::anyhow!("the demo scene gave no image-cloud pair"))?;
+        .ok_or_else(|| anyhow::anyhow!("the demo scene ({scene_name}) gave no image-cloud pair"))?;
     say(&format!(
         "registering {} to {} (overlap {:.2})",
         pair.image_file, pair.cloud_file, pair.overlap
     ));
     let options = SampleOptions::default();
-    let sample = build_sample(&bench, pair, model.config(), &options, seed, Device::Cpu)?;
+    let sample = build_sample(&bench, pair, model.config(), &options, 0, Device::Cpu)?;
     let k = sample.intrinsics;
-    let registration = register(&model, &sample.input, &k, &PnpRansacOptions::default())?;
+    let pnp = glass_train::pipeline::pnp_options(false, 0, None);
+    let registration = register(&model, &sample.input, &k, &pnp)?;
     let pose = registration.pose.as_ref().map_err(|reason| {
         anyhow::anyhow!(
             "no pose: {reason} ({} correspondences)",
@@ -176,8 +263,7 @@ pub fn run(
     write_png_rgb(&projection_png, &overlay)?;
     Ok(RegisterDemoReport {
         weights: weights.to_path_buf(),
-        scene_seed: seed,
-        room,
+        scene: scene_name,
         image: pair.image_file.clone(),
         cloud: pair.cloud_file.clone(),
         overlap: pair.overlap,

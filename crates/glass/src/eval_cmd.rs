@@ -52,6 +52,10 @@ pub struct EvalArgs {
     /// our Lambda Twist RANSAC.
     #[arg(long)]
     pub opencv_pnp: bool,
+    /// PnP-RANSAC reprojection threshold in pixels of the network image [default: 8, the
+    /// paper's].
+    #[arg(long, value_parser = crate::positive_px)]
+    pub pnp_threshold_px: Option<f64>,
     /// Seed of the RANSAC sampler and of the point subsampling.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
@@ -255,7 +259,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
         std::fs::create_dir_all(dir)
             .with_context(|| format!("creating --dump-correspondences {}", dir.display()))?;
     }
-    let pnp = pnp_options(args.opencv_pnp, args.seed);
+    let pnp = pnp_options(args.opencv_pnp, args.seed, args.pnp_threshold_px);
     let eval = evaluate(
         &model,
         &bench,

@@ -99,6 +99,16 @@ pub(crate) fn parse_device(name: &str) -> anyhow::Result<tch::Device> {
     Ok(device)
 }
 
+/// A clap value parser: a finite pixel distance above zero.
+pub(crate) fn positive_px(text: &str) -> Result<f64, String> {
+    match text.parse::<f64>() {
+        Ok(px) if px.is_finite() && px > 0.0 => Ok(px),
+        _ => Err(format!(
+            "{text}: expected a pixel distance above 0, e.g. 8"
+        )),
+    }
+}
+
 /// `path`, given as `flag`, must be an existing file: bad input naming both otherwise.
 pub(crate) fn require_file(flag: &str, path: &std::path::Path) -> anyhow::Result<()> {
     if path.is_file() {

@@ -53,6 +53,10 @@ pub struct RegisterArgs {
     /// PnP-RANSAC as the paper calls OpenCV (4-point P3P samples, confidence 0.99).
     #[arg(long)]
     pub opencv_pnp: bool,
+    /// PnP-RANSAC reprojection threshold in pixels of the network image [default: 8, the
+    /// paper's].
+    #[arg(long, value_parser = crate::positive_px)]
+    pub pnp_threshold_px: Option<f64>,
     /// Print one JSON line instead of the text report.
     #[arg(long)]
     pub json: bool,
@@ -132,7 +136,7 @@ pub fn run(args: &RegisterArgs) -> Result<()> {
     }
     let (net_image, net_k) = network_image(image.clone(), &k, &config)?;
     let (_, input) = network_input(&net_image, &cloud, &config, Device::Cpu)?;
-    let pnp = pnp_options(args.opencv_pnp, args.seed);
+    let pnp = pnp_options(args.opencv_pnp, args.seed, args.pnp_threshold_px);
     let registration = register(&model, &input, &net_k, &pnp)?;
     let c = &registration.correspondences;
     let matches: Vec<(Pixel, [f32; 3])> = c

@@ -499,6 +499,14 @@ fn register_info_demo_and_convert_reject_bad_files() {
         &["k-dir", "folder"],
     );
 
+    // PnP thresholds: zero, negative, not a number, infinite.
+    for bad_px in ["0", "-1", "eight", "inf"] {
+        let flag = format!("--pnp-threshold-px={bad_px}");
+        let mut a = base(&image_s, &cloud_s, &k, &weights);
+        a.push(flag.clone());
+        register_fails(a, 2, &["--pnp-threshold-px", &format!("'{bad_px}'")]);
+    }
+
     // Weights: missing, a folder, random bytes, tensors that do not fit the embedded config;
     // the same files through info and the demo.
     for (bad, needle) in bad_weights(d) {

@@ -1,6 +1,7 @@
 //! `glass demo` through the binary: the geometry demo runs on the real frames, writes its
 //! picture and prints one JSON line with --json; the learned demo renders, prepares and
-//! registers a synthetic room with given weights; bad arguments exit with code 2 and a line
+//! registers a synthetic room or the real Red Kitchen frames 600-699 with given weights; bad
+//! arguments exit with code 2 and a line
 //! naming the problem.
 
 mod common;
@@ -41,6 +42,7 @@ fn bad_demo_arguments_exit_2() {
         vec!["demo", "--geometry", "--fragment", "5", "1"],
         vec!["demo", "--geometry", "--query", "5000"],
         vec!["demo", "--weights", "/nonexistent.safetensors"],
+        vec!["demo", "--scene", "moon"],
     ] {
         let output = glass()
             .args(&args)
@@ -59,26 +61,53 @@ fn learned_demo_reports_errors_against_the_truth() {
     let dir = tempfile::tempdir().unwrap();
     let weights = dir.path().join("tiny-glass.safetensors");
     common::random_weights(&weights, "tiny-glass", 11);
-    let out = dir.path().join("pictures");
+    for (scene, named) in [("synthetic", "synthetic room"), ("redkitchen", "Red Kitchen")] {
+        let out = dir.path().join(scene);
+        let output = glass()
+            .args(["demo", "--json", "--scene", scene, "--weights"])
+            .arg(&weights)
+            .arg("--out")
+            .arg(&out)
+            .output()
+            .unwrap();
+        let stderr = String::from_utf8_lossy(&output.stderr);
+        // Random weights: a pose (with large errors) or a clear "no pose" failure.
+        match output.status.code() {
+            Some(0) => {
+                let line = String::from_utf8(output.stdout).unwrap();
+                let r: serde_json::Value = serde_json::from_str(line.trim()).unwrap();
+                for key in ["rre_deg", "rte_m", "inliers", "seconds"] {
+                    assert!(r[key].is_number(), "{key} in {line}");
+                }
+                let what = r["scene"].as_str().unwrap();
+                assert!(what.contains(named), "{scene}: {what}");
+                assert!(out.join("matches.png").is_file() && out.join("projection.png").is_file());
+            }
+            Some(1) => assert!(stderr.contains("no pose"), "{scene}: {stderr}"),
+            other => panic!("{scene}: exit {other:?}: {stderr}"),
+        }
+    }
+}
+
+/// The default demo: the bundled Red Kitchen model registers the best pair of the real frames
+/// 600-699 (never trained on) within the bar, and says so in its JSON line.
+#[test]
+fn default_demo_registers_the_held_out_red_kitchen_frames() {
+    let bundled = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("assets/redkitchen-tiny-glass.safetensors");
+    assert!(bundled.is_file(), "{} is bundled", bundled.display());
+    let out = tempfile::tempdir().unwrap();
     let output = glass()
-        .args(["demo", "--json", "--weights"])
-        .arg(&weights)
-        .arg("--out")
-        .arg(&out)
+        .args(["demo", "--json", "--out"])
+        .arg(out.path())
         .output()
         .unwrap();
     let stderr = String::from_utf8_lossy(&output.stderr);
-    // Random weights: a pose (with large errors) or a clear "no pose" failure.
-    match output.status.code() {
-        Some(0) => {
-            let line = String::from_utf8(output.stdout).unwrap();
-            let r: serde_json::Value = serde_json::from_str(line.trim()).unwrap();
-            for key in ["rre_deg", "rte_m", "inliers", "seconds"] {
-                assert!(r[key].is_number(), "{key} in {line}");
-            }
-            assert!(out.join("matches.png").is_file() && out.join("projection.png").is_file());
-        }
-        Some(1) => assert!(stderr.contains("no pose"), "{stderr}"),
-        other => panic!("exit {other:?}: {stderr}"),
-    }
+    assert!(output.status.success(), "{stderr}");
+    let line = String::from_utf8(output.stdout).unwrap();
+    let r: serde_json::Value = serde_json::from_str(line.trim()).unwrap();
+    assert!(r["scene"].as_str().unwrap().contains("Red Kitchen"), "{line}");
+    let (rre_deg, rte_m) = (r["rre_deg"].as_f64().unwrap(), r["rte_m"].as_f64().unwrap());
+    assert!(rre_deg < 5.0 && rte_m < 0.1, "{line}");
+    assert!(r["inliers"].as_u64().unwrap() >= 4, "{line}");
 }

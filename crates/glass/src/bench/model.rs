@@ -226,7 +226,7 @@ pub fn run(args: &ModelBenchArgs) -> Result<()> {
         (640, 480),
         (w, h),
     )?;
-    let pnp = glass_train::pipeline::pnp_options(false, SEED);
+    let pnp = glass_train::pipeline::pnp_options(false, SEED, None);
     let (ms, peak) = measure(args.runs, device, || -> Result<()> {
         let (_, input) = glass_train::pipeline::network_input(&picture, &cloud, &config, device)?;
         glass_train::pipeline::register(&model, &input, &k, &pnp)?;

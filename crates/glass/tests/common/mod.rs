@@ -68,7 +68,8 @@ pub fn random_weights(path: &Path, preset: &str, seed: u64) -> String {
 }
 
 /// Asserts the exit code, that standard error is one `error: ` line holding every needle
-/// (case-insensitive), and that nothing panicked; returns standard error.
+/// (case-insensitive; clap's "For more information, try '--help'." may follow a usage
+/// error), and that nothing panicked; returns standard error.
 pub fn assert_fails(args: &[&str], code: i32, needles: &[&str]) -> String {
     let out = glass(args);
     let err = stderr(&out);
@@ -79,7 +80,9 @@ pub fn assert_fails(args: &[&str], code: i32, needles: &[&str]) -> String {
     );
     let lines: Vec<&str> = err
         .lines()
-        .filter(|l| !l.trim().is_empty() && !l.starts_with('['))
+        .filter(|l| {
+            !l.trim().is_empty() && !l.starts_with('[') && !l.starts_with("For more information")
+        })
         .collect();
     assert_eq!(lines.len(), 1, "{args:?}: one error line: {err}");
     assert!(lines[0].starts_with("error: "), "{args:?}: {err}");
