@@ -5,7 +5,7 @@ use tch::nn::Path;
 use tch::Tensor;
 
 use super::init::fan_in_uniform;
-use super::leaky_relu;
+use super::leaky_relu_owned;
 use super::norm::GroupNorm;
 use crate::error::Result;
 
@@ -116,7 +116,7 @@ impl ConvBlock {
             y = norm.forward(&y);
         }
         if self.act {
-            y = leaky_relu(&y);
+            y = leaky_relu_owned(y);
         }
         y
     }
@@ -183,6 +183,6 @@ impl BasicBlock {
             Some(identity) => identity.forward(x),
             None => x.shallow_clone(),
         };
-        leaky_relu(&(shortcut + residual))
+        leaky_relu_owned(shortcut + residual)
     }
 }

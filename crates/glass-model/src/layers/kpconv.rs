@@ -10,7 +10,7 @@ use tch::{Kind, Tensor};
 
 use super::gather_rows;
 use super::init::{self, fan_in_uniform};
-use super::leaky_relu;
+use super::leaky_relu_owned;
 use super::linear::UnaryBlock;
 use super::norm::GroupNorm;
 use crate::error::Result;
@@ -301,7 +301,7 @@ impl KpConvBlock {
     /// As [`KpConv::forward`].
     pub fn forward(&self, q: &Tensor, s: &Tensor, feats: &Tensor, neighbours: &Tensor) -> Tensor {
         let y = self.conv.forward(q, s, feats, neighbours);
-        leaky_relu(&self.norm.forward_packed(&y))
+        leaky_relu_owned(self.norm.forward_packed(&y))
     }
 }
 
@@ -379,7 +379,7 @@ impl KpResidualBlock {
             Some(unary) => unary.forward(&shortcut),
             None => shortcut,
         };
-        leaky_relu(&(residual + shortcut))
+        leaky_relu_owned(residual + shortcut)
     }
 }
 

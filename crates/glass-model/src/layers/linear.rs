@@ -4,7 +4,7 @@ use tch::nn::Path;
 use tch::Tensor;
 
 use super::init::fan_in_uniform;
-use super::leaky_relu;
+use super::leaky_relu_owned;
 use super::norm::GroupNorm;
 use crate::error::Result;
 
@@ -53,7 +53,7 @@ impl UnaryBlock {
     pub fn forward(&self, x: &Tensor) -> Tensor {
         let y = self.norm.forward_packed(&self.mlp.forward(x));
         if self.act {
-            leaky_relu(&y)
+            leaky_relu_owned(y)
         } else {
             y
         }
