@@ -19,7 +19,7 @@ use tch::{Device, Kind, Tensor};
 
 use crate::config::{ImageBackboneConfig, ImageInput};
 use crate::error::{input_err, Result};
-use crate::layers::conv::{BasicBlock, ConvBlock, ConvSpec};
+use crate::layers::conv::{BasicBlock, Conv2d, ConvBlock, ConvSpec};
 
 /// The backbone's outputs, finest last as the reference's reversed list reads backwards.
 #[derive(Debug)]
@@ -30,8 +30,9 @@ pub struct ImageFeatures {
     pub latent_s3: Tensor,
     /// `(1, c, H/2, W/2)`: `latent_s2`.
     pub latent_s2: Tensor,
-    /// `(1, out, H, W)`: the fine features (before L2 normalisation).
-    pub fine: Tensor,
+    /// The fine features (before L2 normalisation): the `(1, out, H, W)` map, or at inference
+    /// the means to compute them at the pixels fine matching reads.
+    pub fine: FineMap,
     /// `(1, 3, H/8, W/8)` unit normals predicted from `coarse` by GLASS's Image Normal
     /// Prediction Head (set by the model when LGE is on).
     pub normals: Option<Tensor>,
@@ -122,6 +123,13 @@ impl ImageBackbone {
 
     /// `image (1, C_in, H, W)` -> the four maps. Errors on a wrong channel count or batch.
     pub fn forward(&self, image: &Tensor) -> Result<ImageFeatures> {
+        self.forward_with(image, false)
+    }
+
+    /// [`ImageBackbone::forward`]; with `deferred_fine` the full-resolution map stops at the
+    /// input of `decoder1_2`'s last conv (whose GroupNorm statistics need every pixel) and
+    /// [`FineMap::Deferred`] computes that conv and `out_proj` only at the pixels asked for.
+    pub fn forward_with(&self, image: &Tensor, deferred_fine: bool) -> Result<ImageFeatures> {
         let size = image.size();
         if size.len() != 4 || size[0] != 1 || size[1] != self.in_channels {
             return Err(input_err(format!(
@@ -148,7 +156,15 @@ impl ImageBackbone {
         let latent_s2 = seq2(&self.decoder2_2, &(self.decoder2_1.forward(&s2) + up), conv);
         let latent_s1 = self.decoder1_1.forward(&s1) + &latent_s2;
         let up = resize_bilinear(&latent_s1, size[2], size[3]);
-        let fine = self.out_proj.forward(&seq2(&self.decoder1_2, &up, conv));
+        let head_input = self.decoder1_2[0].forward(&up);
+        let fine = if deferred_fine {
+            FineMap::Deferred(self.fine_head(head_input)?)
+        } else {
+            FineMap::Full(
+                self.out_proj
+                    .forward(&self.decoder1_2[1].forward(&head_input)),
+            )
+        };
         Ok(ImageFeatures {
             coarse: latent_s4,
             latent_s3,
@@ -156,6 +172,111 @@ impl ImageBackbone {
             fine,
             normals: None,
         })
+    }
+}
+
+impl ImageBackbone {
+    fn fine_head(&self, input: Tensor) -> Result<FineHead> {
+        fn bare<'a>(b: &'a ConvBlock, name: &str) -> Result<(&'a Tensor, &'a Tensor, ConvSpec)> {
+            b.bare_conv()
+                .map(Conv2d::parts)
+                .ok_or_else(|| input_err(format!("{name} is not a bare convolution")))
+        }
+        let (conv_w, conv_b, spec) = bare(&self.decoder1_2[1], "decoder1_2.1")?;
+        let (proj_w, proj_b, _) = bare(&self.out_proj, "out_proj")?;
+        if spec != ConvSpec::k3(1, 1) {
+            return Err(input_err(format!(
+                "decoder1_2.1 is {spec:?}, not a 3x3 conv"
+            )));
+        }
+        let (c_out, c_in) = (conv_w.size()[0], conv_w.size()[1]);
+        let out = proj_w.size()[0];
+        Ok(FineHead {
+            input: input.squeeze_dim(0),
+            conv_w: conv_w.reshape([c_out, c_in * 9]),
+            conv_b: conv_b.view([c_out, 1]),
+            proj_w: proj_w.reshape([out, c_out]),
+            proj_b: proj_b.view([out, 1]),
+        })
+    }
+}
+
+/// The fine features of [`ImageFeatures`].
+#[derive(Debug)]
+pub enum FineMap {
+    /// `(1, out, H, W)`: every pixel (training, [`ImageBackbone::forward`]).
+    Full(Tensor),
+    /// Computed at the pixels asked for (inference).
+    Deferred(FineHead),
+}
+
+impl FineMap {
+    /// The full map; an error for a deferred one.
+    pub fn full(&self) -> Result<&Tensor> {
+        match self {
+            Self::Full(map) => Ok(map),
+            Self::Deferred(_) => Err(input_err(
+                "the fine image features were computed on demand (inference), not as a map",
+            )),
+        }
+    }
+}
+
+/// The image backbone's last two layers (`decoder1_2.1`, 3x3 with zero padding, then
+/// `out_proj`, 1x1), both linear, evaluated at chosen pixels of their `(c, H, W)` input: a
+/// fraction of the full-resolution work when fine matching reads a few patches.
+#[derive(Debug)]
+pub struct FineHead {
+    /// `(c, H, W)`: `decoder1_2.0`'s output.
+    input: Tensor,
+    /// `(c', c * 9)`, columns ordered `(c_in, ky, kx)` like the conv weight.
+    conv_w: Tensor,
+    /// `(c', 1)`.
+    conv_b: Tensor,
+    /// `(out, c')`.
+    proj_w: Tensor,
+    /// `(out, 1)`.
+    proj_b: Tensor,
+}
+
+impl FineHead {
+    /// The same head sharing its tensors.
+    pub fn shallow_clone(&self) -> Self {
+        Self {
+            input: self.input.shallow_clone(),
+            conv_w: self.conv_w.shallow_clone(),
+            conv_b: self.conv_b.shallow_clone(),
+            proj_w: self.proj_w.shallow_clone(),
+            proj_b: self.proj_b.shallow_clone(),
+        }
+    }
+
+    /// `pixels (N)` int64 row-major indices `y * W + x` -> `(N, out)`: the values of the full
+    /// map at those pixels (up to the summation order of the product).
+    pub fn rows(&self, pixels: &Tensor) -> Tensor {
+        let s = self.input.size();
+        let (c, h, w) = (s[0], s[1], s[2]);
+        let flat = self.input.view([c, h * w]);
+        let (y, x) = (pixels.divide_scalar_mode(w, "floor"), pixels.remainder(w));
+        let mut taps = Vec::with_capacity(9);
+        for dy in -1i64..=1 {
+            for dx in -1i64..=1 {
+                let (yy, xx) = (&y + dy, &x + dx);
+                let inside = yy
+                    .ge(0)
+                    .logical_and(&yy.lt(h))
+                    .logical_and(&xx.ge(0))
+                    .logical_and(&xx.lt(w));
+                let at = yy.clamp(0, h - 1) * w + xx.clamp(0, w - 1);
+                // Zero padding: taps outside the image read a clamped pixel, then count 0.
+                taps.push(flat.index_select(1, &at) * inside.to_kind(Kind::Float));
+                // (c, N)
+            }
+        }
+        let n = pixels.size()[0];
+        let columns = Tensor::stack(&taps, 1).view([c * 9, n]); // (c, 9, N): (c_in, ky, kx)
+        let hidden = self.conv_w.matmul(&columns) + &self.conv_b; // (c', N)
+        (self.proj_w.matmul(&hidden) + &self.proj_b).transpose(0, 1) // (N, out)
     }
 }
 

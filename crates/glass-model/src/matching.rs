@@ -172,20 +172,33 @@ impl FineMatches {
     }
 }
 
+/// Pixel features by pixel index: a `(H*W, C)` table, or features computed where they are
+/// read ([`crate::model::FineImageFeatures`]).
+pub trait PixelRows {
+    /// `pixels (*idx)` int64 -> `(*idx, C)`.
+    fn rows(&self, pixels: &Tensor) -> Tensor;
+}
+
+impl PixelRows for Tensor {
+    fn rows(&self, pixels: &Tensor) -> Tensor {
+        gather_rows(self, pixels)
+    }
+}
+
 /// Fine matching inside every coarse pair, level by level: scores `0.5 (1 + f_pix . f_pt)`
 /// between the patch's pixel candidates (all used) and its points (pads masked after the
 /// top-k, with zero features), mutual top-k, score > threshold; the union over levels is
 /// deduplicated by `torch.unique(img * N0 + pcd)`. `img_feats (H*W, C)` and `pcd_feats (N0, C)`
 /// are L2-normalised.
 pub fn fine_matching(
-    img_feats: &Tensor,
+    img_feats: &impl PixelRows,
     pcd_feats: &Tensor,
     coarse: &CoarseMatches,
     img_patches: &ImagePatches,
     pcd_patches: &PointPatches,
     config: &FineMatchingConfig,
 ) -> FineMatches {
-    let device = img_feats.device();
+    let device = pcd_feats.device();
     let num_points = pcd_feats.size()[0];
     let padded_pcd = Tensor::cat(&[pcd_feats, &pcd_feats.narrow(0, 0, 1).zeros_like()], 0);
     let mut all_img = Vec::new();
@@ -198,7 +211,7 @@ pub fn fine_matching(
         let img_nodes = coarse.img_nodes.masked_select(&on_level) - patches.node_offset;
         let pcd_nodes = coarse.pcd_nodes.masked_select(&on_level);
         let img_idx = patches.pixel_indices.index_select(0, &img_nodes); // (P, Ki)
-        let img_f = gather_rows(img_feats, &img_idx); // (P, Ki, C)
+        let img_f = img_feats.rows(&img_idx); // (P, Ki, C)
         let pcd_idx = pcd_patches.knn_indices.index_select(0, &pcd_nodes); // (P, Kc)
         let pcd_mask = pcd_patches.knn_masks.index_select(0, &pcd_nodes);
         let pcd_f = gather_rows(&padded_pcd, &pcd_idx); // (P, Kc, C)
@@ -228,7 +241,7 @@ pub fn fine_matching(
     let (unique, _, _) = keys.internal_unique2(true, false, false);
     let img_pixels = unique.divide_scalar_mode(num_points, "floor");
     let pcd_points = unique.remainder(num_points);
-    let scores = (img_feats.index_select(0, &img_pixels) * pcd_feats.index_select(0, &pcd_points))
+    let scores = (img_feats.rows(&img_pixels) * pcd_feats.index_select(0, &pcd_points))
         .sum_dim_intlist(1, false, None);
     FineMatches {
         img_pixels,

@@ -12,14 +12,14 @@ use crate::dinov2::{read_hf_weights, Dinov2Net};
 use crate::error::{input_err, ModelError, Result};
 use crate::fusion::{image_tokens, normalized_grid, CrossModalFusion, FusedTokens};
 use crate::gdc::{consistency_loss, Gdc, MatchedKeypoints};
-use crate::image_backbone::{resize_bilinear, ImageBackbone, ImageFeatures};
+use crate::image_backbone::{resize_bilinear, FineHead, FineMap, ImageBackbone, ImageFeatures};
 use crate::layers::conv::{Conv2d, ConvSpec};
-use crate::layers::l2_normalize;
+use crate::layers::{gather_rows, l2_normalize};
 use crate::lge::{normal_loss, normal_tokens, Lge};
 use crate::loss::{
     coarse_loss, fine_loss, CoarseGroundTruth, FineLossInputs, FinePairs, LossOutput,
 };
-use crate::matching::{coarse_matching, fine_matching, CoarseMatches, FineMatches};
+use crate::matching::{coarse_matching, fine_matching, CoarseMatches, FineMatches, PixelRows};
 use crate::ops::{back_project, render};
 use crate::patches::{point_patches, ImagePatches, PointPatches};
 use crate::point_backbone::{PointBackbone, PointFeatures, PointPyramid};
@@ -56,10 +56,50 @@ pub struct MatrFeatures {
     pub img_feats_c: Tensor,
     /// `(N3, d)` L2-normalised point node features.
     pub pcd_feats_c: Tensor,
-    /// `(H*W, C_f)` L2-normalised fine image features.
-    pub img_feats_f: Tensor,
+    /// L2-normalised fine image features: every pixel's, or (inference) those asked for.
+    pub img_feats_f: FineImageFeatures,
     /// `(N0, C_f)` L2-normalised fine point features.
     pub pcd_feats_f: Tensor,
+}
+
+/// The L2-normalised fine image features of [`MatrFeatures`].
+#[derive(Debug)]
+pub enum FineImageFeatures {
+    /// `(H*W, C_f)`: every pixel ([`Matr::features`], training).
+    Full(Tensor),
+    /// Computed where fine matching reads them ([`Matr::forward`], inference).
+    OnDemand(FineHead),
+}
+
+impl FineImageFeatures {
+    /// The `(H*W, C_f)` table; an error when the features were computed on demand.
+    pub fn full(&self) -> Result<&Tensor> {
+        match self {
+            Self::Full(table) => Ok(table),
+            Self::OnDemand(_) => Err(input_err(
+                "the fine image features were computed on demand (Matr::forward); \
+                 Matr::features gives every pixel's",
+            )),
+        }
+    }
+}
+
+impl PixelRows for FineImageFeatures {
+    /// `pixels (*idx)` int64 -> `(*idx, C_f)` L2-normalised rows; on demand, every distinct
+    /// pixel is computed once.
+    fn rows(&self, pixels: &Tensor) -> Tensor {
+        match self {
+            Self::Full(table) => gather_rows(table, pixels),
+            Self::OnDemand(head) => {
+                let (distinct, inverse, _) = pixels.view([-1]).internal_unique2(false, true, false);
+                let rows = l2_normalize(&head.rows(&distinct), 1);
+                let mut shape = pixels.size();
+                shape.push(rows.size()[1]);
+                rows.index_select(0, &inverse.view([-1]))
+                    .view(shape.as_slice())
+            }
+        }
+    }
 }
 
 /// Patches and matches of one sample.
@@ -339,6 +379,11 @@ impl Matr {
 
     /// Stage 1: the image backbone. `image (1, C_in, H, W)` of the config's size.
     pub fn image_stage(&self, image: &Tensor) -> Result<ImageFeatures> {
+        self.image_stage_with(image, false)
+    }
+
+    /// [`Matr::image_stage`], the fine map deferred when asked ([`ImageBackbone::forward_with`]).
+    fn image_stage_with(&self, image: &Tensor, deferred_fine: bool) -> Result<ImageFeatures> {
         let p = &self.config.model.patches;
         let s = image.size();
         if s.len() != 4 || s[2] != p.image_height || s[3] != p.image_width {
@@ -347,7 +392,7 @@ impl Matr {
                 p.image_height, p.image_width
             )));
         }
-        let mut features = self.img_backbone.forward(image)?;
+        let mut features = self.img_backbone.forward_with(image, deferred_fine)?;
         if let Some(dino) = &self.dino {
             let d = &self.config.model.glass.dino;
             let pixels = resize_bilinear(image, d.input_height, d.input_width);
@@ -437,6 +482,14 @@ impl Matr {
         self.features_timed(input, &mut |_| {})
     }
 
+    /// [`Matr::features`] with the fine image features computed on demand (exact at every
+    /// pixel fine matching reads, without the full-resolution map's last two layers); every
+    /// pixel's when `model.center_features` needs their mean.
+    pub fn features_for_matching(&self, input: &MatrInput) -> Result<MatrFeatures> {
+        let deferred = !self.config.model.center_features;
+        self.features_with(input, deferred, &mut |_| {})
+    }
+
     /// [`Matr::features`], calling `mark(stage)` after each stage (`image_backbone`,
     /// `point_backbone`, `transformer`, `pyramid`), for timing them (`glass bench train`).
     pub fn features_timed(
@@ -444,21 +497,37 @@ impl Matr {
         input: &MatrInput,
         mark: &mut dyn FnMut(&'static str),
     ) -> Result<MatrFeatures> {
-        let image = self.image_stage(&input.image)?;
+        self.features_with(input, false, mark)
+    }
+
+    fn features_with(
+        &self,
+        input: &MatrInput,
+        deferred_fine: bool,
+        mark: &mut dyn FnMut(&'static str),
+    ) -> Result<MatrFeatures> {
+        let image = self.image_stage_with(&input.image, deferred_fine)?;
         mark("image_backbone");
         let points = self.point_stage(&input.pyramid)?;
         mark("point_backbone");
         let tokens = self.transformer_stage(&image, &points, &input.pyramid)?;
         mark("transformer");
         let (img_levels, img_feats_c, pcd_feats_c) = self.pyramid_stage(&tokens);
-        let c = image.fine.size()[1];
-        let mut img_fine = image.fine.squeeze_dim(0).view([c, -1]).transpose(0, 1);
         let mut pcd_fine = points.fine.shallow_clone();
         if self.config.model.center_features {
-            img_fine = centre_rows(&img_fine);
             pcd_fine = centre_rows(&pcd_fine);
         }
-        let img_feats_f = l2_normalize(&img_fine, 1);
+        let img_feats_f = match &image.fine {
+            FineMap::Full(map) => {
+                let c = map.size()[1];
+                let mut img_fine = map.squeeze_dim(0).view([c, -1]).transpose(0, 1);
+                if self.config.model.center_features {
+                    img_fine = centre_rows(&img_fine);
+                }
+                FineImageFeatures::Full(l2_normalize(&img_fine, 1))
+            }
+            FineMap::Deferred(head) => FineImageFeatures::OnDemand(head.shallow_clone()),
+        };
         let pcd_feats_f = l2_normalize(&pcd_fine, 1);
         mark("pyramid");
         Ok(MatrFeatures {
@@ -534,7 +603,7 @@ impl Matr {
             .as_ref()
             .ok_or_else(|| input_err("this config has no GDC module"))?;
         let width = self.config.model.patches.image_width;
-        let img_feats = features.img_feats_f.index_select(0, &matches.img_pixels);
+        let img_feats = features.img_feats_f.rows(&matches.img_pixels);
         let pcd_feats = features.pcd_feats_f.index_select(0, &matches.pcd_points);
         let hw = matches.pixels_hw(width).to_device(Device::Cpu);
         let hw: Vec<i64> = Vec::try_from(hw.view([-1]))?;
@@ -560,7 +629,7 @@ impl Matr {
     /// Inference: features then matches, without gradients.
     pub fn forward(&self, input: &MatrInput) -> Result<(MatrFeatures, MatrMatches)> {
         tch::no_grad(|| {
-            let features = self.features(input)?;
+            let features = self.features_for_matching(input)?;
             let matches = self.matching_stage(&features, &input.pyramid, None)?;
             Ok((features, matches))
         })
@@ -588,7 +657,7 @@ impl Matr {
         let pcd_pixels = render(pcd_points, &targets.intrinsics, &targets.cloud_to_camera);
         let inputs = FineLossInputs {
             img_points: &img_points,
-            img_feats: &features.img_feats_f,
+            img_feats: features.img_feats_f.full()?,
             pcd_points,
             pcd_pixels: &pcd_pixels,
             pcd_feats: &features.pcd_feats_f,

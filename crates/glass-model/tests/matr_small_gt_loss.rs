@@ -9,7 +9,7 @@ use glass_model::config::{MatrConfig, NegativeOverlapRule};
 use glass_model::fusion::FusedTokens;
 use glass_model::layers::l2_normalize;
 use glass_model::loss::{coarse_loss, CoarseGroundTruth, FinePairs};
-use glass_model::model::{MatrFeatures, TrainingTargets};
+use glass_model::model::{FineImageFeatures, MatrFeatures, TrainingTargets};
 use glass_model::point_backbone::PointPyramid;
 use glass_model::pyramid::image_node_features;
 use nalgebra::{Matrix3, Rotation3, Vector3};
@@ -130,7 +130,16 @@ fn losses_from_our_ground_truth_match_reference() {
         .map(|l| npy(&format!("img_pyramid_out_{l}")))
         .collect();
     let features = MatrFeatures {
-        img_feats_f: l2_normalize(&image.fine.squeeze_dim(0).view([16, -1]).transpose(0, 1), 1),
+        img_feats_f: FineImageFeatures::Full(l2_normalize(
+            &image
+                .fine
+                .full()
+                .unwrap()
+                .squeeze_dim(0)
+                .view([16, -1])
+                .transpose(0, 1),
+            1,
+        )),
         pcd_feats_f: l2_normalize(&npy("pcd_backbone_out_fine"), 1),
         img_feats_c: image_node_features(&levels),
         pcd_feats_c: npy("out_pcd_feats_c"),

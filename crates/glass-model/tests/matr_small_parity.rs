@@ -115,7 +115,7 @@ fn image_outputs() -> (Tensor, Tensor) {
     let cell = CACHE.get_or_init(|| {
         let image = npy("in_image").unsqueeze(1);
         let f = tch::no_grad(|| model().image_stage(&image).unwrap());
-        Mutex::new((f.coarse, f.fine))
+        Mutex::new((f.coarse, f.fine.full().unwrap().shallow_clone()))
     });
     let guard = cell.lock().unwrap();
     (guard.0.shallow_clone(), guard.1.shallow_clone())
@@ -159,12 +159,12 @@ fn image_backbone_matches_reference() {
     );
     assert_close(
         "fine crop",
-        &crop(&f.fine, 220, 260, 300, 340),
+        &crop(f.fine.full().unwrap(), 220, 260, 300, 340),
         &npy("img_backbone_out_fine_crop"),
         1e-4,
     );
-    let stride16 = f
-        .fine
+    let fine = f.fine.full().unwrap();
+    let stride16 = fine
         .index_select(
             2,
             &Tensor::arange_start_step(0, 480, 16, (Kind::Int64, Device::Cpu)),
@@ -182,7 +182,7 @@ fn image_backbone_matches_reference() {
     assert_stats("img_backbone_out_s4", &f.coarse);
     assert_stats("img_backbone_out_s3", &f.latent_s3);
     assert_stats("img_backbone_out_s2", &f.latent_s2);
-    assert_stats("img_backbone_out_fine", &f.fine);
+    assert_stats("img_backbone_out_fine", fine);
     // The image tokens: the coarse map resized to 24 x 32 and flattened.
     assert_close(
         "image tokens",

@@ -184,7 +184,10 @@ fn tiny_shapes_at_every_stage() {
     assert_eq!(f.image.coarse.size(), [1, 64, 12, 16]);
     assert_eq!(f.image.latent_s3.size(), [1, 32, 24, 32]);
     assert_eq!(f.image.latent_s2.size(), [1, 16, 48, 64]);
-    assert_eq!(f.image.fine.size(), [1, 16, 96, 128]);
+    // forward computes the fine image features on demand; features gives the whole map.
+    assert!(f.image.fine.full().is_err() && f.img_feats_f.full().is_err());
+    let every = model.features(&s.input).unwrap();
+    assert_eq!(every.image.fine.full().unwrap().size(), [1, 16, 96, 128]);
     assert_eq!(f.points.coarse.size(), [n[3], 512]);
     assert_eq!(f.points.latent_s3.size(), [n[2], 256]);
     assert_eq!(f.points.latent_s2.size(), [n[1], 128]);
@@ -198,7 +201,7 @@ fn tiny_shapes_at_every_stage() {
     );
     assert_eq!(f.img_feats_c.size(), [252, 32]);
     assert_eq!(f.pcd_feats_c.size(), [n[3], 32]);
-    assert_eq!(f.img_feats_f.size(), [96 * 128, 16]);
+    assert_eq!(every.img_feats_f.full().unwrap().size(), [96 * 128, 16]);
     assert_eq!(f.pcd_feats_f.size(), [n[0], 16]);
     let norms = f.img_feats_c.norm_scalaropt_dim(2.0, [1], false);
     assert!(
@@ -441,9 +444,9 @@ fn tiny_centred_features_remove_the_modality_mean() {
     centred.model.center_features = true;
     let s = sample(&plain);
     // The switch adds no parameters: the same seed gives the same weights.
-    let (fp, _) = Matr::new(&plain, Device::Cpu, 6)
+    let fp = Matr::new(&plain, Device::Cpu, 6)
         .unwrap()
-        .forward(&s.input)
+        .features(&s.input)
         .unwrap();
     let (fc, _) = Matr::new(&centred, Device::Cpu, 6)
         .unwrap()
@@ -453,7 +456,11 @@ fn tiny_centred_features_remove_the_modality_mean() {
     for (name, p, c) in [
         ("image coarse", &fp.img_feats_c, &fc.img_feats_c),
         ("point coarse", &fp.pcd_feats_c, &fc.pcd_feats_c),
-        ("image fine", &fp.img_feats_f, &fc.img_feats_f),
+        (
+            "image fine",
+            fp.img_feats_f.full().unwrap(),
+            fc.img_feats_f.full().unwrap(),
+        ),
         ("point fine", &fp.pcd_feats_f, &fc.pcd_feats_f),
     ] {
         let norms = c.norm_scalaropt_dim(2.0, [1], false);
@@ -465,4 +472,55 @@ fn tiny_centred_features_remove_the_modality_mean() {
         eprintln!("{name}: mean resultant {rp:.3} plain, {rc:.3} centred");
         assert!(rc < rp && rc < 0.5, "{name}: {rp} plain, {rc} centred");
     }
+}
+
+/// Inference computes the fine image features only where fine matching reads them: the same
+/// values as the full map's at every pixel (borders included), and the same matches.
+#[test]
+fn on_demand_fine_features_equal_the_full_map() {
+    // tiny-glass: GDC re-scores the matches from the on-demand features too.
+    for preset in ["tiny", "tiny-glass"] {
+        on_demand_fine_features_equal_the_full_map_in(preset);
+    }
+}
+
+fn on_demand_fine_features_equal_the_full_map_in(preset: &str) {
+    use glass_model::matching::PixelRows;
+    let mut config = MatrConfig::preset(preset).unwrap();
+    config.matching.coarse.num_correspondences = 24;
+    // Random weights: every top-k candidate counts, so that there are matches to compare.
+    config.matching.fine.score_threshold = 0.0;
+    config.matching.fine.mutual = false;
+    let model = Matr::new(&config, Device::Cpu, 8).unwrap();
+    let s = sample(&config);
+    let (on_demand, matches) = model.forward(&s.input).unwrap();
+    let every = tch::no_grad(|| model.features(&s.input)).unwrap();
+    let table = every.img_feats_f.full().unwrap();
+    let (h, w) = (96i64, 128i64);
+    // Every pixel of the first and last rows and columns, and a stride through the inside.
+    let mut pixels: Vec<i64> = (0..w).chain((h - 1) * w..h * w).collect();
+    pixels.extend((0..h).flat_map(|y| [y * w, y * w + w - 1]));
+    pixels.extend((0..h * w).step_by(37));
+    let pixels = Tensor::from_slice(&pixels);
+    let ours = tch::no_grad(|| on_demand.img_feats_f.rows(&pixels));
+    let want = table.index_select(0, &pixels);
+    let err = (&ours - &want).abs().max().double_value(&[]);
+    eprintln!(
+        "{preset}: on-demand fine features: max abs error {err:.2e} over {} pixels",
+        pixels.size()[0]
+    );
+    assert!(err <= 1e-5, "max abs error {err}");
+    // (P, K) index tables come back as (P, K, C).
+    let table2 = pixels.narrow(0, 0, 12).view([3, 4]);
+    assert_eq!(on_demand.img_feats_f.rows(&table2).size(), [3, 4, 16]);
+
+    let full = tch::no_grad(|| model.matching_stage(&every, &s.input.pyramid, None)).unwrap();
+    assert!(matches.fine.len() > 0, "the sample gives fine matches");
+    assert!(matches.fine.img_pixels.equal(&full.fine.img_pixels));
+    assert!(matches.fine.pcd_points.equal(&full.fine.pcd_points));
+    let score_err = (&matches.fine.scores - &full.fine.scores)
+        .abs()
+        .max()
+        .double_value(&[]);
+    assert!(score_err <= 1e-5, "scores differ by {score_err}");
 }

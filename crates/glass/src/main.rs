@@ -103,9 +103,7 @@ pub(crate) fn parse_device(name: &str) -> anyhow::Result<tch::Device> {
 pub(crate) fn positive_px(text: &str) -> Result<f64, String> {
     match text.parse::<f64>() {
         Ok(px) if px.is_finite() && px > 0.0 => Ok(px),
-        _ => Err(format!(
-            "{text}: expected a pixel distance above 0, e.g. 8"
-        )),
+        _ => Err(format!("{text}: expected a pixel distance above 0, e.g. 8")),
     }
 }
 

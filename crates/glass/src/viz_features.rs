@@ -131,7 +131,7 @@ pub fn run(args: &FeatureArgs) -> Result<()> {
     let features = tch::no_grad(|| model.features(&input))?;
     let (img, pcd) = match args.features {
         FeatureLevel::Coarse => (&features.img_feats_c, &features.pcd_feats_c),
-        FeatureLevel::Fine => (&features.img_feats_f, &features.pcd_feats_f),
+        FeatureLevel::Fine => (features.img_feats_f.full()?, &features.pcd_feats_f),
     };
     let mut rng = ChaCha8Rng::seed_from_u64(args.seed);
     let img_rows = rows(img, args.samples, &mut rng)?;

@@ -61,7 +61,10 @@ fn learned_demo_reports_errors_against_the_truth() {
     let dir = tempfile::tempdir().unwrap();
     let weights = dir.path().join("tiny-glass.safetensors");
     common::random_weights(&weights, "tiny-glass", 11);
-    for (scene, named) in [("synthetic", "synthetic room"), ("redkitchen", "Red Kitchen")] {
+    for (scene, named) in [
+        ("synthetic", "synthetic room"),
+        ("redkitchen", "Red Kitchen"),
+    ] {
         let out = dir.path().join(scene);
         let output = glass()
             .args(["demo", "--json", "--scene", scene, "--weights"])
@@ -106,7 +109,10 @@ fn default_demo_registers_the_held_out_red_kitchen_frames() {
     assert!(output.status.success(), "{stderr}");
     let line = String::from_utf8(output.stdout).unwrap();
     let r: serde_json::Value = serde_json::from_str(line.trim()).unwrap();
-    assert!(r["scene"].as_str().unwrap().contains("Red Kitchen"), "{line}");
+    assert!(
+        r["scene"].as_str().unwrap().contains("Red Kitchen"),
+        "{line}"
+    );
     let (rre_deg, rte_m) = (r["rre_deg"].as_f64().unwrap(), r["rte_m"].as_f64().unwrap());
     assert!(rre_deg < 5.0 && rte_m < 0.1, "{line}");
     assert!(r["inliers"].as_u64().unwrap() >= 4, "{line}");

@@ -64,6 +64,11 @@ impl Conv2d {
         }
     }
 
+    /// `weight (out, in, k, k)`, `bias (out)` and the geometry.
+    pub fn parts(&self) -> (&Tensor, &Tensor, ConvSpec) {
+        (&self.weight, &self.bias, self.spec)
+    }
+
     /// `(B, in, H, W)` -> `(B, out, H', W')`.
     pub fn forward(&self, x: &Tensor) -> Tensor {
         let s = self.spec;
@@ -107,6 +112,12 @@ impl ConvBlock {
             norm,
             act,
         })
+    }
+
+    /// The convolution when the block is a bare one (no norm, no activation): what may be
+    /// evaluated pixel by pixel.
+    pub fn bare_conv(&self) -> Option<&Conv2d> {
+        (self.norm.is_none() && !self.act).then_some(&self.conv)
     }
 
     /// `(B, in, H, W)` -> `(B, out, H', W')`.

@@ -88,6 +88,9 @@ mod tests {
         let ptr = z.data_ptr();
         let out = leaky_relu_owned(z);
         assert_eq!(out.data_ptr(), ptr);
-        assert_eq!(Vec::<f32>::try_from(out).unwrap(), vec![-0.7, -0.05, 0.5, 2.0]);
+        assert_eq!(
+            Vec::<f32>::try_from(out).unwrap(),
+            vec![-0.7, -0.05, 0.5, 2.0]
+        );
     }
 }
