@@ -278,6 +278,26 @@ impl FineHead {
         let hidden = self.conv_w.matmul(&columns) + &self.conv_b; // (c', N)
         (self.proj_w.matmul(&hidden) + &self.proj_b).transpose(0, 1) // (N, out)
     }
+
+    /// `H * W`, the pixels of the map.
+    pub fn num_pixels(&self) -> i64 {
+        let s = self.input.size();
+        s[1] * s[2]
+    }
+
+    /// `(H * W, out)`: every pixel, as one convolution (cheaper than [`FineHead::rows`] once
+    /// most pixels are asked for).
+    pub fn all_rows(&self) -> Tensor {
+        let s = self.input.size();
+        let (c, c_mid) = (s[0], self.conv_w.size()[0]);
+        let weight = self.conv_w.view([c_mid, c, 3, 3]);
+        let bias = self.conv_b.view([c_mid]);
+        let hidden =
+            self.input
+                .unsqueeze(0)
+                .conv2d(&weight, Some(&bias), [1, 1], [1, 1], [1, 1], 1);
+        (self.proj_w.matmul(&hidden.view([c_mid, -1])) + &self.proj_b).transpose(0, 1)
+    }
 }
 
 /// ImageNet mean and std of the RGB input.

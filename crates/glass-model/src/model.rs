@@ -6,6 +6,7 @@ use tch::nn::VarStore;
 use tch::{Device, Kind, Tensor};
 
 use std::path::Path as FsPath;
+use std::sync::OnceLock;
 
 use crate::config::MatrConfig;
 use crate::dinov2::{read_hf_weights, Dinov2Net};
@@ -67,8 +68,12 @@ pub struct MatrFeatures {
 pub enum FineImageFeatures {
     /// `(H*W, C_f)`: every pixel ([`Matr::features`], training).
     Full(Tensor),
-    /// Computed where fine matching reads them ([`Matr::forward`], inference).
-    OnDemand(FineHead),
+    /// Computed where fine matching reads them ([`Matr::forward`], inference): pixel by pixel
+    /// while the pixels asked for are under half the map, else the whole map once (`table`).
+    OnDemand {
+        head: FineHead,
+        table: OnceLock<Tensor>,
+    },
 }
 
 impl FineImageFeatures {
@@ -76,7 +81,7 @@ impl FineImageFeatures {
     pub fn full(&self) -> Result<&Tensor> {
         match self {
             Self::Full(table) => Ok(table),
-            Self::OnDemand(_) => Err(input_err(
+            Self::OnDemand { .. } => Err(input_err(
                 "the fine image features were computed on demand (Matr::forward); \
                  Matr::features gives every pixel's",
             )),
@@ -88,17 +93,23 @@ impl PixelRows for FineImageFeatures {
     /// `pixels (*idx)` int64 -> `(*idx, C_f)` L2-normalised rows; on demand, every distinct
     /// pixel is computed once.
     fn rows(&self, pixels: &Tensor) -> Tensor {
-        match self {
-            Self::Full(table) => gather_rows(table, pixels),
-            Self::OnDemand(head) => {
-                let (distinct, inverse, _) = pixels.view([-1]).internal_unique2(false, true, false);
-                let rows = l2_normalize(&head.rows(&distinct), 1);
-                let mut shape = pixels.size();
-                shape.push(rows.size()[1]);
-                rows.index_select(0, &inverse.view([-1]))
-                    .view(shape.as_slice())
-            }
+        let (head, table) = match self {
+            Self::Full(table) => return gather_rows(table, pixels),
+            Self::OnDemand { head, table } => (head, table),
+        };
+        if let Some(table) = table.get() {
+            return gather_rows(table, pixels);
         }
+        let (distinct, inverse, _) = pixels.view([-1]).internal_unique2(false, true, false);
+        if 2 * distinct.size()[0] > head.num_pixels() {
+            let table = table.get_or_init(|| l2_normalize(&head.all_rows(), 1));
+            return gather_rows(table, pixels);
+        }
+        let rows = l2_normalize(&head.rows(&distinct), 1);
+        let mut shape = pixels.size();
+        shape.push(rows.size()[1]);
+        rows.index_select(0, &inverse.view([-1]))
+            .view(shape.as_slice())
     }
 }
 
@@ -383,7 +394,7 @@ impl Matr {
     }
 
     /// [`Matr::image_stage`], the fine map deferred when asked ([`ImageBackbone::forward_with`]).
-    fn image_stage_with(&self, image: &Tensor, deferred_fine: bool) -> Result<ImageFeatures> {
+    pub fn image_stage_with(&self, image: &Tensor, deferred_fine: bool) -> Result<ImageFeatures> {
         let p = &self.config.model.patches;
         let s = image.size();
         if s.len() != 4 || s[2] != p.image_height || s[3] != p.image_width {
@@ -526,7 +537,10 @@ impl Matr {
                 }
                 FineImageFeatures::Full(l2_normalize(&img_fine, 1))
             }
-            FineMap::Deferred(head) => FineImageFeatures::OnDemand(head.shallow_clone()),
+            FineMap::Deferred(head) => FineImageFeatures::OnDemand {
+                head: head.shallow_clone(),
+                table: OnceLock::new(),
+            },
         };
         let pcd_feats_f = l2_normalize(&pcd_fine, 1);
         mark("pyramid");

@@ -510,6 +510,11 @@ fn on_demand_fine_features_equal_the_full_map_in(preset: &str) {
         pixels.size()[0]
     );
     assert!(err <= 1e-5, "max abs error {err}");
+    // Asked for most pixels, the head computes the whole map at once: the same values.
+    let all = Tensor::arange(h * w, (Kind::Int64, Device::Cpu));
+    let whole = tch::no_grad(|| on_demand.img_feats_f.rows(&all));
+    let whole_err = (&whole - table).abs().max().double_value(&[]);
+    assert!(whole_err <= 1e-5, "whole map: max abs error {whole_err}");
     // (P, K) index tables come back as (P, K, C).
     let table2 = pixels.narrow(0, 0, 12).view([3, 4]);
     assert_eq!(on_demand.img_feats_f.rows(&table2).size(), [3, 4, 16]);

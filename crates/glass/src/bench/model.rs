@@ -334,8 +334,9 @@ fn time_stages(
     let mut results: StageTimes = Vec::new();
     let n0 = input.pyramid.len(0);
     tch::no_grad(|| -> Result<_> {
-        let image_f = model.image_stage(&input.image)?;
-        let (ms, peak) = measure(runs, device, || model.image_stage(&input.image));
+        // As inference runs them: the fine image features computed where matching reads them.
+        let image_f = model.image_stage_with(&input.image, true)?;
+        let (ms, peak) = measure(runs, device, || model.image_stage_with(&input.image, true));
         results.push(("image_backbone", ms, peak));
         let points_f = model.point_stage(&input.pyramid)?;
         let (ms, peak) = measure(runs, device, || model.point_stage(&input.pyramid));
@@ -348,7 +349,7 @@ fn time_stages(
         let (ms, peak) = measure(runs, device, || model.pyramid_stage(&tokens));
         results.push(("pyramid", ms, peak));
         drop((image_f, points_f, tokens));
-        let features = model.features(input)?;
+        let features = model.features_for_matching(input)?;
         let matches = model.matching_stage(&features, &input.pyramid, None)?;
         let (ms, peak) = measure(runs, device, || {
             model.matching_stage(&features, &input.pyramid, None)
