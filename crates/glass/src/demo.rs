@@ -13,6 +13,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::{Context, Result};
+use clap::ValueEnum;
 use glass_data::frames::FrameFolder;
 use glass_geometry::image_normals::{exact_normals, NormalOrientation};
 use glass_geometry::normals::{estimate_normals, NeighbourhoodSize, NormalsConfig};
@@ -122,9 +123,18 @@ pub fn run(args: &DemoArgs) -> Result<()> {
         let weights = args
             .weights
             .clone()
-            .or_else(|| bundled.is_file().then_some(bundled));
+            .or_else(|| bundled.is_file().then(|| bundled.clone()));
         if let Some(weights) = weights {
             return run_learned(args, kind, &weights);
+        }
+        if args.scene.is_some() {
+            return Err(BadInput(format!(
+                "--scene {}: this build bundles no model for it ({}); give --weights",
+                kind.to_possible_value()
+                    .map_or("?".into(), |v| v.get_name().to_string()),
+                bundled.display()
+            ))
+            .into());
         }
         progress(args, "no bundled weights in this build: the geometry demo");
     }

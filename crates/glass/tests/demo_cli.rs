@@ -43,6 +43,8 @@ fn bad_demo_arguments_exit_2() {
         vec!["demo", "--geometry", "--query", "5000"],
         vec!["demo", "--weights", "/nonexistent.safetensors"],
         vec!["demo", "--scene", "moon"],
+        // No synthetic model is bundled: asked for, the demo says so.
+        vec!["demo", "--scene", "synthetic"],
     ] {
         let output = glass()
             .args(&args)

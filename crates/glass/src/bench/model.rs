@@ -227,11 +227,16 @@ pub fn run(args: &ModelBenchArgs) -> Result<()> {
         (w, h),
     )?;
     let pnp = glass_train::pipeline::pnp_options(false, SEED, None);
-    let (ms, peak) = measure(args.runs, device, || -> Result<()> {
-        let (_, input) = glass_train::pipeline::network_input(&picture, &cloud, &config, device)?;
+    let register_config = config_with_limits(&config, limits);
+    let register_once = || -> Result<()> {
+        let (_, input) =
+            glass_train::pipeline::network_input(&picture, &cloud, &register_config, device)?;
         glass_train::pipeline::register(&model, &input, &k, &pnp)?;
         Ok(())
-    });
+    };
+    // A failure is reported, not timed.
+    register_once().context("register_total")?;
+    let (ms, peak) = measure(args.runs, device, register_once);
     results.push(("register_total", ms, peak));
 
     let anchor = if args.no_anchor || device != Device::Cpu {
@@ -282,6 +287,13 @@ pub fn run(args: &ModelBenchArgs) -> Result<()> {
                     .with_extra("overhead_x", ((ms / base_ms) * 1000.0).round() / 1000.0);
             }
         }
+        if name == "matching" || name == "forward_total" {
+            // The same on every device within round-off: `scripts/device-check.sh` compares them.
+            m = m
+                .with_extra("coarse_matches", checksums.0)
+                .with_extra("coarse_key_sum", checksums.1)
+                .with_extra("fine_matches", checksums.2);
+        }
         if let Some(a) = &anchor {
             m = m.with_anchor("pytorch", a[name].as_f64());
             if let Some(mb) = a[format!("{name}_peak_mb")].as_f64() {
@@ -291,9 +303,7 @@ pub fn run(args: &ModelBenchArgs) -> Result<()> {
                 let theirs = ["num_coarse", "coarse_key_sum", "num_fine", "fine_key_sum"]
                     .map(|k| a[k].as_i64());
                 let ours = [checksums.0, checksums.1, checksums.2, checksums.3].map(Some);
-                m = m
-                    .with_extra("fine_matches", checksums.2)
-                    .with_extra("matches_equal", theirs == ours);
+                m = m.with_extra("matches_equal", theirs == ours);
             }
         }
         if recorded {
