@@ -403,7 +403,11 @@ pub fn evaluate_sample(
 ) -> Result<SampleEvaluation> {
     let (registration, losses) = tch::no_grad(|| -> Result<_> {
         let start = Instant::now();
-        let features = model.features(&sample.input)?;
+        // The losses read every pixel's fine features; matching alone, only the patches'.
+        let features = match loss_epoch {
+            Some(_) => model.features(&sample.input)?,
+            None => model.features_for_matching(&sample.input)?,
+        };
         let matches = model.matching_stage(&features, &sample.input.pyramid, None)?;
         let registration = register_matches(
             model,

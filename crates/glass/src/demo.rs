@@ -176,6 +176,18 @@ fn run_learned(args: &DemoArgs, kind: DemoSceneKind, weights: &Path) -> Result<(
         }
     );
     println!(
+        "  the identity pose on the same pair: {:.2} deg, {:.3} m, RMSE {:.3} m",
+        r.identity_rre_deg, r.identity_rte_m, r.identity_rmse_m
+    );
+    println!(
+        "  all {} held-out pairs: {} registered (the identity pose: {}), median {:.2} deg / {:.3} m",
+        r.held_out_pairs,
+        r.held_out_registered,
+        r.held_out_identity_registered,
+        r.held_out_median_rre_deg,
+        r.held_out_median_rte_m
+    );
+    println!(
         "  {} inliers of {} correspondences, RANSAC confidence {:.4}; {:.1} s ({:.2} s in the network)",
         r.inliers, r.correspondences, r.confidence, r.seconds, r.network_s
     );

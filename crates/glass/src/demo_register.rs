@@ -70,10 +70,60 @@ pub struct RegisterDemoReport {
     pub rte_m: f64,
     pub rmse_m: f64,
     pub registered: bool,
+    /// The errors of the identity pose on the same pair (the fragment is in a nearby camera's
+    /// frame): the bar a matcher has to clear.
+    pub identity_rre_deg: f64,
+    pub identity_rte_m: f64,
+    pub identity_rmse_m: f64,
+    /// Every pair of the held-out data through the same registration: how many there are,
+    /// how many register (RMSE < 0.1 m), with the model and with the identity pose, and the
+    /// model's median errors over them.
+    pub held_out_pairs: usize,
+    pub held_out_registered: usize,
+    pub held_out_identity_registered: usize,
+    pub held_out_median_rre_deg: f64,
+    pub held_out_median_rte_m: f64,
     pub matches_png: PathBuf,
     pub projection_png: PathBuf,
     pub seconds: f64,
     pub network_s: f64,
+}
+
+/// What the model and the identity pose score on every held-out pair.
+struct HeldOutSummary {
+    registered: usize,
+    identity_registered: usize,
+    /// Over the pairs with a pose (NaN when none has one).
+    median_rre_deg: f64,
+    median_rte_m: f64,
+}
+
+fn held_out_summary(
+    model: &glass_model::Matr,
+    bench: &MatrBenchmark,
+    pairs: &[glass_data::matr::MatrPair],
+    options: &SampleOptions,
+    pnp: &glass_geometry::pnp::PnpRansacOptions,
+) -> Result<HeldOutSummary> {
+    let (mut registered, mut identity_registered) = (0, 0);
+    let (mut rre, mut rte) = (Vec::new(), Vec::new());
+    for pair in pairs {
+        let sample = build_sample(bench, pair, model.config(), options, 0, Device::Cpu)?;
+        let e =
+            glass_train::pipeline::evaluate_sample(model, &sample, &pair.scene_name, pnp, None)?;
+        registered += usize::from(e.metrics.registered());
+        identity_registered += usize::from(e.identity.is_registered());
+        if let Some(r) = e.metrics.registration {
+            rre.push(r.rre_deg);
+            rte.push(r.rte_m);
+        }
+    }
+    Ok(HeldOutSummary {
+        registered,
+        identity_registered,
+        median_rre_deg: crate::bench::median(&mut rre),
+        median_rte_m: crate::bench::median(&mut rte),
+    })
 }
 
 /// Renders the walks `synth` asks for into `raw` and prepares them into `prepared` as `glass
@@ -247,6 +297,11 @@ pub fn run(
         &sample.cloud_to_camera,
         &pose.cloud_to_camera,
     );
+    let identity = RegistrationErrors::compute(
+        &sample.cloud,
+        &sample.cloud_to_camera,
+        &glass_geometry::Se3::identity(),
+    );
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     let c = &registration.correspondences;
     let matches_png = out.join("matches.png");
@@ -261,6 +316,8 @@ pub fn run(
         model_config.model.point_backbone.base_voxel_size,
     );
     write_png_rgb(&projection_png, &overlay)?;
+    say(&format!("registering all {} held-out pairs", pairs.len()));
+    let held_out = held_out_summary(&model, &bench, &pairs, &options, &pnp)?;
     Ok(RegisterDemoReport {
         weights: weights.to_path_buf(),
         scene: scene_name,
@@ -274,6 +331,14 @@ pub fn run(
         rte_m: errors.rte_m,
         rmse_m: errors.rmse_m,
         registered: errors.is_registered(),
+        identity_rre_deg: identity.rre_deg,
+        identity_rte_m: identity.rte_m,
+        identity_rmse_m: identity.rmse_m,
+        held_out_pairs: pairs.len(),
+        held_out_registered: held_out.registered,
+        held_out_identity_registered: held_out.identity_registered,
+        held_out_median_rre_deg: held_out.median_rre_deg,
+        held_out_median_rte_m: held_out.median_rte_m,
         matches_png,
         projection_png,
         seconds: start.elapsed().as_secs_f64(),
