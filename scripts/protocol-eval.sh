@@ -27,7 +27,7 @@ ev() { # RUN DATA SPLIT [EPOCH]
     [ -f "$weights" ] || { echo "no $weights"; return; }
     "$GLASS" eval --weights "$weights" --data "$WORK/$2" --split "$3" --oracle --threads 1 \
         --json "$out/$1-$2-$3.json" > "$out/$1-$2-$3.txt" 2>&1
-    echo "== $1 epoch $epoch on $2 ($3)"; grep -E "^\| mean|identity|oracle|pairs of split" "$out/$1-$2-$3.txt"
+    echo "== $1 epoch $epoch on $2 ($3)"; grep -E "^\| (Registration Recall|Inlier Ratio)|identity|oracle|pairs of split" "$out/$1-$2-$3.txt"
 }
 for run in t-synth-glass t-synth-matr; do
     ev "$run" proto-synth test

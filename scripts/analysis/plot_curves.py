@@ -75,6 +75,7 @@ def main():
     fd, tmp = tempfile.mkstemp(suffix=".png", dir=directory)
     os.close(fd)
     fig.savefig(tmp, dpi=90)
+    os.chmod(tmp, 0o644)  # mkstemp's 0600 would follow the rename
     os.replace(tmp, args.out)
     print(f"wrote {args.out}")
 
