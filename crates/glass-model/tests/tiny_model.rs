@@ -520,7 +520,7 @@ fn on_demand_fine_features_equal_the_full_map_in(preset: &str) {
     assert_eq!(on_demand.img_feats_f.rows(&table2).size(), [3, 4, 16]);
 
     let full = tch::no_grad(|| model.matching_stage(&every, &s.input.pyramid, None)).unwrap();
-    assert!(matches.fine.len() > 0, "the sample gives fine matches");
+    assert!(!matches.fine.is_empty(), "the sample gives fine matches");
     assert!(matches.fine.img_pixels.equal(&full.fine.img_pixels));
     assert!(matches.fine.pcd_points.equal(&full.fine.pcd_points));
     let score_err = (&matches.fine.scores - &full.fine.scores)

@@ -115,15 +115,24 @@ fn default_demo_registers_the_held_out_red_kitchen_frames() {
     let line = String::from_utf8(output.stdout).unwrap();
     let r: serde_json::Value = serde_json::from_str(line.trim()).unwrap();
     eprintln!("{line}");
-    assert!(r["scene"].as_str().unwrap().contains("Red Kitchen"), "{line}");
+    assert!(
+        r["scene"].as_str().unwrap().contains("Red Kitchen"),
+        "{line}"
+    );
     let num = |key: &str| r[key].as_f64().unwrap();
     let count = |key: &str| r[key].as_u64().unwrap();
     assert!(num("rmse_m") < num("identity_rmse_m"), "{line}");
     assert!(num("rre_deg") < 5.0, "{line}");
     assert!(count("inliers") >= 4, "{line}");
     assert!(count("held_out_pairs") >= 10, "{line}");
-    assert!(2 * count("held_out_registered") >= count("held_out_pairs"), "{line}");
-    assert!(count("held_out_registered") > count("held_out_identity_registered"), "{line}");
+    assert!(
+        2 * count("held_out_registered") >= count("held_out_pairs"),
+        "{line}"
+    );
+    assert!(
+        count("held_out_registered") > count("held_out_identity_registered"),
+        "{line}"
+    );
     for key in ["rre_deg", "rte_m", "seconds"] {
         assert!(r[key].is_number(), "{key} in {line}");
     }
