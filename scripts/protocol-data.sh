@@ -8,6 +8,12 @@
 #   WORK/proto-synth-q5   every 5th frame of a block a query image (training pairs; its test
 #                         split, walk 3 with 5 queries per block, is the validation during training)
 #   WORK/proto-synth      one query per block (the paper's protocol): its test split is the table.
+# Synthetic with shared tours: 4 rooms of `glass synth --seed 1000 --shared-tour` (3 walks of 500
+# frames that all tour the same stations of their room, so walk 3 views what walks 1-2 viewed,
+# as the sequences of one 7-Scenes scene do; scripts/diagnose-synth.sh shows why it matters),
+# the same split of walks:
+#   WORK/proto-tour-q5    every 5th frame a query (training pairs; val = walk 3)
+#   WORK/proto-tour       one query per block: its test split is the table.
 # Real: frames 0-699 of the 7-Scenes Red Kitchen track, frames 0-599 the training sequence and
 # 600-699 the validation sequence:
 #   WORK/proto-rk-q5      every 5th frame a query (training pairs; val: dozens of pairs)
@@ -24,25 +30,36 @@ SHARED="${GLASS_SHARED_DIR:-$ROOT/../shared}"
 PREP=(--voxel-m 0.05 --overlap-tolerance-m 0.075)
 mkdir -p "$WORK"
 
-[ -d "$WORK/synth-train" ] || "$GLASS" synth --out "$WORK/synth-train" --scenes 12 --seed 1000
-raw="$WORK/proto-synth-raw"
-for room in "$WORK"/synth-train/synth-*/; do
-    room="${room%/}"
-    name="$(basename "$room")"
-    for scene in "$name" "$name-w2"; do
-        mkdir -p "$raw/$scene"
-        cp "$room/camera-intrinsics.txt" "$raw/$scene/"
-        printf 'sequence1\n' > "$raw/$scene/TrainSplit.txt"
-        : > "$raw/$scene/TestSplit.txt"
+# SYNTH_DIR's rooms as a 7-Scenes raw tree RAW: walks 1 and 2 train, walk 3 is the test split.
+walks_raw() { # SYNTH_DIR RAW
+    local raw="$2" room name
+    for room in "$1"/synth-*/; do
+        room="${room%/}"
+        name="$(basename "$room")"
+        for scene in "$name" "$name-w2"; do
+            mkdir -p "$raw/$scene"
+            cp "$room/camera-intrinsics.txt" "$raw/$scene/"
+            printf 'sequence1\n' > "$raw/$scene/TrainSplit.txt"
+            : > "$raw/$scene/TestSplit.txt"
+        done
+        ln -sfn "$(realpath "$room/seq-01")" "$raw/$name/seq-01"
+        ln -sfn "$(realpath "$room/seq-02")" "$raw/$name-w2/seq-01"
+        ln -sfn "$(realpath "$room/seq-03")" "$raw/$name/seq-03"
+        printf 'sequence3\n' > "$raw/$name/TestSplit.txt"
     done
-    ln -sfn "$(realpath "$room/seq-01")" "$raw/$name/seq-01"
-    ln -sfn "$(realpath "$room/seq-02")" "$raw/$name-w2/seq-01"
-    ln -sfn "$(realpath "$room/seq-03")" "$raw/$name/seq-03"
-    printf 'sequence3\n' > "$raw/$name/TestSplit.txt"
-done
-"$GLASS" prepare 7scenes --raw "$raw" --out "$WORK/proto-synth-q5" "${PREP[@]}" --query-every 5
-"$GLASS" prepare 7scenes --raw "$raw" --out "$WORK/proto-synth" "${PREP[@]}"
-cp "$WORK/proto-synth-q5/metadata/test.pkl" "$WORK/proto-synth-q5/metadata/val.pkl"
+}
+# RAW prepared twice: OUT-q5 (every 5th frame a query; val = test) and OUT (the paper's count).
+prepare_walks() { # RAW OUT
+    [ -d "$WORK/$2-q5" ] || "$GLASS" prepare 7scenes --raw "$1" --out "$WORK/$2-q5" "${PREP[@]}" --query-every 5
+    [ -d "$WORK/$2" ] || "$GLASS" prepare 7scenes --raw "$1" --out "$WORK/$2" "${PREP[@]}"
+    cp "$WORK/$2-q5/metadata/test.pkl" "$WORK/$2-q5/metadata/val.pkl"
+}
+[ -d "$WORK/synth-train" ] || "$GLASS" synth --out "$WORK/synth-train" --scenes 12 --seed 1000
+walks_raw "$WORK/synth-train" "$WORK/proto-synth-raw"
+prepare_walks "$WORK/proto-synth-raw" proto-synth
+[ -d "$WORK/tour-train" ] || "$GLASS" synth --out "$WORK/tour-train" --scenes 4 --frames 1500 --seed 1000 --shared-tour
+walks_raw "$WORK/tour-train" "$WORK/proto-tour-raw"
+prepare_walks "$WORK/proto-tour-raw" proto-tour
 
 rk="$WORK/proto-rk-raw/redkitchen"
 mkdir -p "$rk/seq-01" "$rk/seq-02"
@@ -56,8 +73,8 @@ done
 cp "$SHARED/data/real/7scenes-redkitchen-100-699/camera-intrinsics.txt" "$rk/"
 printf 'sequence1\nsequence2\n' > "$rk/TrainSplit.txt"
 : > "$rk/TestSplit.txt"
-"$GLASS" prepare 7scenes --raw "$WORK/proto-rk-raw" --out "$WORK/proto-rk-q5" "${PREP[@]}" --query-every 5
-"$GLASS" prepare 7scenes --raw "$WORK/proto-rk-raw" --out "$WORK/proto-rk" "${PREP[@]}"
-for d in proto-synth-q5 proto-synth proto-rk-q5 proto-rk; do
+[ -d "$WORK/proto-rk-q5" ] || "$GLASS" prepare 7scenes --raw "$WORK/proto-rk-raw" --out "$WORK/proto-rk-q5" "${PREP[@]}" --query-every 5
+[ -d "$WORK/proto-rk" ] || "$GLASS" prepare 7scenes --raw "$WORK/proto-rk-raw" --out "$WORK/proto-rk" "${PREP[@]}"
+for d in proto-synth-q5 proto-synth proto-tour-q5 proto-tour proto-rk-q5 proto-rk; do
     echo "== $d"; head -n 3 "$WORK/$d/summary.txt"
 done

@@ -6,15 +6,17 @@
 #    (proto-synth, test) and every 5th frame (proto-synth-q5, test), GLASS and its baseline;
 # 2. synthetic, rooms never seen: 4 rooms of seed 5000 (rendered and prepared here once);
 # 3. Red Kitchen frames 600-699: every 5th frame (proto-rk-q5, val) and one query per fragment
-#    (proto-rk, val, the paper's count).
-# Reports go to WORK/eval-EPOCH/<run>-<data>.{txt,json}.
+#    (proto-rk, val, the paper's count);
+# 4. the shared-tour rooms (t-tour-glass, t-tour-matr at TOUR_EPOCH, default their last epoch):
+#    held-out walk 3 with one query per fragment (proto-tour, test) and the rooms never seen.
+# Reports go to WORK/eval-EPOCH/<run>-<data>.{txt,json} (the tour runs' to WORK/eval-tour-EPOCH/).
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$ROOT"
 source scripts/env.sh
 glass_need_release_binary
 WORK="${1:-runs}"
-last_epoch() { tail -n 1 "$WORK/$1/log.csv" | cut -d, -f1; }
+last_epoch() { if [ -f "$WORK/$1/log.csv" ]; then tail -n 1 "$WORK/$1/log.csv" | cut -d, -f1; else echo 0; fi; }
 EPOCH="${2:-$(last_epoch t-synth-glass)}"
 PREP=(--voxel-m 0.05 --overlap-tolerance-m 0.075)
 [ -d "$WORK/synth-heldout" ] || nice "$GLASS" synth --out "$WORK/synth-heldout" --scenes 4 --seed 5000
@@ -37,3 +39,12 @@ done
 rk_epoch="${RK_EPOCH:-$(last_epoch t-rk-glass)}"
 ev t-rk-glass proto-rk-q5 val "$rk_epoch"
 ev t-rk-glass proto-rk val "$rk_epoch"
+tour_epoch="${TOUR_EPOCH:-$(last_epoch t-tour-glass)}"
+if [ "$tour_epoch" != 0 ]; then
+    out="$WORK/eval-tour-$tour_epoch"
+    mkdir -p "$out"
+    for run in t-tour-glass t-tour-matr; do
+        ev "$run" proto-tour test "$tour_epoch"
+        ev "$run" proto-new-rooms all "$tour_epoch"
+    done
+fi

@@ -9,6 +9,7 @@ use glass_data::frames::FrameFolder;
 use glass_data::synth::render::RenderCamera;
 use glass_data::synth::{
     hand_held, random_scene_with_detail, write_dataset, SceneDetail, SensorOptions, SynthConfig,
+    WalkPlan,
 };
 use glass_data::DataError;
 use glass_geometry::{Intrinsics, Se3};
@@ -33,6 +34,7 @@ fn small_config(scenes: u32, frames: u32, sequences: u32, seed: u64) -> SynthCon
         sensor: SensorOptions::default(),
         detail: SceneDetail::PREVIEW,
         only_walk: None,
+        walks: WalkPlan::Roaming,
     }
 }
 

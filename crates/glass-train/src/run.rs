@@ -75,6 +75,9 @@ pub struct TrainOptions {
     pub force: bool,
     /// Use only the first N pairs of each epoch's order (and of the val split).
     pub max_pairs: Option<usize>,
+    /// Epochs of N training pairs: each epoch the first N of a new shuffle of the whole train
+    /// split (the val split untouched), for large splits validated more often than once a pass.
+    pub epoch_pairs: Option<usize>,
     /// Validate on at most N val pairs, evenly spaced over the split.
     pub max_val_pairs: Option<usize>,
     /// How the training samples are built (`augment` on for training runs).
@@ -338,6 +341,9 @@ fn check_options(o: &TrainOptions) -> Result<()> {
     }
     if o.max_val_pairs == Some(0) {
         return Err(bad("--max-val-pairs 0: must be >= 1"));
+    }
+    if o.epoch_pairs == Some(0) {
+        return Err(bad("--epoch-pairs 0: must be >= 1"));
     }
     if let Some(dir) = &s.label_depth {
         if !dir.is_dir() {
@@ -617,7 +623,7 @@ pub fn train(o: &TrainOptions, observer: &mut dyn Observer) -> Result<RunOutcome
         let epoch_start = Instant::now();
         adam.lr = epoch_lr(o.lr, o.lr_decay, epoch);
         let mut order = epoch_order(train_pairs.len(), seed, epoch);
-        if let Some(max) = o.max_pairs {
+        for max in [o.max_pairs, o.epoch_pairs].into_iter().flatten() {
             order.truncate(max);
         }
         observer.epoch_started(epoch + 1, o.epochs, order.len());

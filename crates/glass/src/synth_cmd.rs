@@ -6,7 +6,7 @@ use std::path::PathBuf;
 use std::time::Instant;
 
 use anyhow::{Context, Result};
-use glass_data::synth::{write_dataset, SensorOptions, SynthConfig};
+use glass_data::synth::{write_dataset, SensorOptions, SynthConfig, WalkPlan};
 use indicatif::{ProgressBar, ProgressStyle};
 
 use crate::BadInput;
@@ -43,6 +43,13 @@ pub struct SynthArgs {
     /// Both --no-image-effects and --no-depth-noise.
     #[arg(long)]
     pub clean: bool,
+    /// Every walk of a room tours the same few stations of it (back and forth, from a random
+    /// one), so that held-out walks view what the training walks viewed, as the sequences of
+    /// one 7-Scenes scene do; without it each walk roams from its own random start and two
+    /// walks of a room mostly view different walls. Give walks of 500 frames or more
+    /// (--frames 1500 with 3 sequences) for a walk to cover the tour.
+    #[arg(long)]
+    pub shared_tour: bool,
 }
 
 pub fn run(args: &SynthArgs) -> Result<()> {
@@ -54,6 +61,11 @@ pub fn run(args: &SynthArgs) -> Result<()> {
         sensor: SensorOptions {
             image_effects: !(args.no_image_effects || args.clean),
             depth_noise: !(args.no_depth_noise || args.clean),
+        },
+        walks: if args.shared_tour {
+            WalkPlan::SharedTour
+        } else {
+            WalkPlan::Roaming
         },
         ..SynthConfig::default()
     };

@@ -73,6 +73,11 @@ pub struct TrainArgs {
     /// Use only the first N pairs of each epoch's order (and of the val split), for quick runs.
     #[arg(long)]
     pub max_pairs: Option<usize>,
+    /// Epochs of N training pairs: each epoch takes the first N of a new shuffle of the whole
+    /// train split (the val split untouched), so a large split is validated, checkpointed and
+    /// decayed every N steps instead of once a pass.
+    #[arg(long)]
+    pub epoch_pairs: Option<usize>,
     /// Validate on at most N pairs of the val split, evenly spaced over it (so every scene is
     /// seen), which bounds the time each epoch's validation takes.
     #[arg(long)]
@@ -273,6 +278,7 @@ pub fn run(args: &TrainArgs) -> Result<()> {
         resume: args.resume,
         force: args.force,
         max_pairs: args.max_pairs,
+        epoch_pairs: args.epoch_pairs,
         max_val_pairs: args.max_val_pairs,
         sample: SampleOptions {
             augment: !args.no_augment,

@@ -794,6 +794,12 @@ fn eval_train_and_viz_features_reject_a_broken_benchmark() {
         &["--max-val-pairs 0", ">= 1"],
     );
     assert_no_output(&reports);
+    assert_fails(
+        &args(&train(&data, "tiny"), &["--epoch-pairs", "0"]),
+        2,
+        &["--epoch-pairs 0", ">= 1"],
+    );
+    assert_no_output(&reports);
 }
 
 #[test]

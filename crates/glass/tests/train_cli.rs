@@ -152,6 +152,18 @@ fn train_resume_gives_the_losses_and_weights_of_a_straight_run() {
     common::random_weights(&initial, "tiny-glass", 3);
     assert_same_tensors(&straight.join("epoch-000.safetensors"), &initial);
     assert!(!resumed.join("epoch-001.safetensors").exists());
+    // --epoch-pairs 1: epochs of one step each, the first of the same shuffle as --max-pairs 2.
+    let short = dir.path().join("short");
+    train(
+        &short,
+        "2",
+        &["--config", "tiny-glass", "--epoch-pairs", "1"],
+    );
+    let steps: Vec<String> = log_rows(&short)
+        .iter()
+        .map(|row| row.split(',').nth(1).unwrap().to_string())
+        .collect();
+    assert_eq!(steps, ["1", "2"]);
     // A diverging third epoch (lr 1e30) stops with exit code 1 naming the epoch and the pair,
     // and leaves the files of epoch 2 as they were.
     let diverged = dir.path().join("diverged");

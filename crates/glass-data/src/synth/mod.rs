@@ -35,13 +35,14 @@ pub use layout::{random_scene, random_scene_with_detail, SceneDetail};
 pub use noise::{SensorModel, SensorOptions};
 pub use render::{render, RenderCamera, RenderedFrame};
 pub use scene::Scene;
-pub use trajectory::{hand_held, CameraModel, Trajectory};
+pub use trajectory::{hand_held, hand_held_with, CameraModel, Trajectory, WalkPlan};
 pub use writer::{write_dataset, SynthConfig, SynthSummary};
 
 /// Stream ids: what a random stream is for (the first key after the seed).
 pub(crate) const STREAM_SCENE: u64 = 1;
 pub(crate) const STREAM_TRAJECTORY: u64 = 2;
 pub(crate) const STREAM_SENSOR: u64 = 3;
+pub(crate) const STREAM_TOUR: u64 = 4;
 
 /// SplitMix64: a bijective 64-bit mixer (decorrelates nearby keys).
 fn splitmix64(mut z: u64) -> u64 {

@@ -8,6 +8,11 @@
 //! 7-Scenes-like hand-held Kinect does (about 0.5-1 cm and well under 1 degree per frame). A
 //! small smooth roll and hand shake are added. Every frame is checked: the camera stands in
 //! free space and a coarse depth render sees content beyond 0.8 m, never a wall at 5 cm.
+//!
+//! [`WalkPlan`] says how the walks of one room relate: each roams from its own random start
+//! (two walks of a room then mostly view different walls), or all tour the same few stations
+//! of the room, so that a held-out walk views what the training walks viewed, as the sequences
+//! of one 7-Scenes scene do.
 
 use std::f32::consts::TAU;
 
@@ -50,9 +55,27 @@ pub struct CameraModel {
     pub height: usize,
 }
 
-/// A trajectory of `frames` poses for sequence `sequence` of scene `scene_index` of `seed`.
-/// Deterministic; tries up to 12 random paths and keeps the first whose every frame passes
-/// the checks (else the one with the fewest failures).
+/// How the walks of one room relate (see the module docs).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum WalkPlan {
+    /// Each walk starts at its own random place and roams from there.
+    #[default]
+    Roaming,
+    /// Every walk of a room goes back and forth along the same [`TOUR_STATIONS`] stations
+    /// (positions with a look direction, drawn once per room), from a random station in a
+    /// random direction, each visit moved by up to [`TOUR_JITTER_M`] and turned by up to
+    /// [`TOUR_JITTER_DEG`]. A walk covers the tour once in about 500 frames.
+    SharedTour,
+}
+
+/// Stations of a room's tour ([`WalkPlan::SharedTour`]), 0.5-1.1 m apart.
+pub const TOUR_STATIONS: usize = 4;
+/// Largest horizontal offset of a station visit from the station (metres).
+pub const TOUR_JITTER_M: f32 = 0.15;
+/// Largest turn of a station visit's look direction about the vertical (degrees).
+pub const TOUR_JITTER_DEG: f32 = 10.0;
+
+/// A roaming trajectory ([`WalkPlan::Roaming`]): [`hand_held_with`] with the default plan.
 pub fn hand_held(
     scene: &Scene,
     camera: CameraModel,
@@ -61,6 +84,34 @@ pub fn hand_held(
     scene_index: u32,
     sequence: u32,
 ) -> Trajectory {
+    hand_held_with(
+        scene,
+        camera,
+        frames,
+        seed,
+        scene_index,
+        sequence,
+        WalkPlan::Roaming,
+    )
+}
+
+/// A trajectory of `frames` poses for sequence `sequence` of scene `scene_index` of `seed`.
+/// Deterministic; tries up to 12 random paths and keeps the first whose every frame passes
+/// the checks (else the one with the fewest failures). A room whose tour has fewer than two
+/// stations (no free room to move) roams instead.
+pub fn hand_held_with(
+    scene: &Scene,
+    camera: CameraModel,
+    frames: usize,
+    seed: u64,
+    scene_index: u32,
+    sequence: u32,
+    plan: WalkPlan,
+) -> Trajectory {
+    let tour = match plan {
+        WalkPlan::Roaming => None,
+        WalkPlan::SharedTour => Some(room_tour(scene, seed, scene_index)).filter(|t| t.len() >= 2),
+    };
     let mut best: Option<Trajectory> = None;
     for attempt in 0..ATTEMPTS {
         let mut rng = super::stream_rng(
@@ -72,7 +123,7 @@ pub fn hand_held(
                 attempt,
             ],
         );
-        let poses = attempt_path(scene, frames, &mut rng);
+        let poses = attempt_path(scene, frames, tour.as_deref(), &mut rng);
         let failed = poses
             .iter()
             .filter(|pose| !frame_is_good(scene, camera, pose))
@@ -101,8 +152,13 @@ struct Waypoint {
     look: V3,
 }
 
-/// One random path of `frames` poses (unchecked).
-fn attempt_path(scene: &Scene, frames: usize, rng: &mut ChaCha8Rng) -> Vec<Se3> {
+/// One random path of `frames` poses (unchecked): roaming, or along `tour`'s stations.
+fn attempt_path(
+    scene: &Scene,
+    frames: usize,
+    tour: Option<&[Waypoint]>,
+    rng: &mut ChaCha8Rng,
+) -> Vec<Se3> {
     let speed = SmoothNoise::new(rng, 1, 0.3, 120.0..300.0);
     // Cumulative "step budget" of each frame: frame f sits at sum of speed factors before it.
     let mut budget = Vec::with_capacity(frames);
@@ -111,11 +167,18 @@ fn attempt_path(scene: &Scene, frames: usize, rng: &mut ChaCha8Rng) -> Vec<Se3> 
         budget.push(total);
         total += 1.0 + speed.scalar(f as f32);
     }
-    let mut waypoints = vec![first_waypoint(scene, rng)];
+    let mut visits = tour.map(|stations| TourVisits::new(stations, rng));
+    let mut waypoints = vec![match visits.as_mut() {
+        Some(v) => v.next(scene, None, rng),
+        None => first_waypoint(scene, rng),
+    }];
     let mut table = DenseTable::default();
     while table.total() <= total + 1.0 {
         let last = *waypoints.last().unwrap_or(&waypoints[0]);
-        waypoints.push(next_waypoint(scene, &last, rng));
+        waypoints.push(match visits.as_mut() {
+            Some(v) => v.next(scene, Some(&last), rng),
+            None => next_waypoint(scene, &last, rng),
+        });
         table = DenseTable::build(&waypoints);
     }
     let roll = SmoothNoise::new(rng, 2, 2.5f32.to_radians(), 150.0..400.0);
@@ -194,6 +257,81 @@ fn next_waypoint(scene: &Scene, from: &Waypoint, rng: &mut ChaCha8Rng) -> Waypoi
     Waypoint {
         position: from.position,
         look,
+    }
+}
+
+/// The stations of scene `scene_index`'s tour: the same for every walk of the room (its
+/// stream has no sequence key). Consecutive stations are joined by free segments, so a walk
+/// can go back and forth along them; building stops early where no next station is found.
+fn room_tour(scene: &Scene, seed: u64, scene_index: u32) -> Vec<Waypoint> {
+    let mut rng = super::stream_rng(seed, &[super::STREAM_TOUR, scene_index as u64]);
+    let mut tour = vec![first_waypoint(scene, &mut rng)];
+    while tour.len() < TOUR_STATIONS {
+        let last = tour[tour.len() - 1];
+        let next = next_waypoint(scene, &last, &mut rng);
+        if (next.position - last.position).norm() < 0.25 {
+            break; // a turn on the spot: the room has no free segment from here
+        }
+        tour.push(next);
+    }
+    tour
+}
+
+/// A walk's visits of a tour: back and forth along the stations (0, 1, .., n-1, n-2, .., 0,
+/// 1, ..), from a random station in a random direction.
+struct TourVisits<'a> {
+    stations: &'a [Waypoint],
+    index: usize,
+    forward: bool,
+}
+
+impl<'a> TourVisits<'a> {
+    fn new(stations: &'a [Waypoint], rng: &mut ChaCha8Rng) -> Self {
+        TourVisits {
+            stations,
+            index: rng.random_range(0..stations.len()),
+            forward: rng.random_bool(0.5),
+        }
+    }
+
+    /// The next visit: the current station moved and turned a little (where the move keeps
+    /// the position and the segment from `previous` free), then one station on.
+    fn next(
+        &mut self,
+        scene: &Scene,
+        previous: Option<&Waypoint>,
+        rng: &mut ChaCha8Rng,
+    ) -> Waypoint {
+        let station = self.stations[self.index];
+        let last = self.stations.len() - 1;
+        if (self.forward && self.index == last) || (!self.forward && self.index == 0) {
+            self.forward = !self.forward;
+        }
+        self.index = if self.forward {
+            self.index + 1
+        } else {
+            self.index - 1
+        };
+        let offset = V3::new(
+            rng.random_range(-TOUR_JITTER_M..TOUR_JITTER_M),
+            rng.random_range(-TOUR_JITTER_M..TOUR_JITTER_M),
+            rng.random_range(-0.05..0.05),
+        );
+        let yaw = rng
+            .random_range(-TOUR_JITTER_DEG..TOUR_JITTER_DEG)
+            .to_radians();
+        let (sin, cos) = yaw.sin_cos();
+        let l = station.look;
+        let look = V3::new(cos * l.x - sin * l.y, sin * l.x + cos * l.y, l.z).normalized();
+        let moved = station.position + offset;
+        let free = match previous {
+            Some(p) => segment_is_free(scene, p.position, moved),
+            None => camera_position_is_free(scene, moved, CAMERA_CLEARANCE_M),
+        };
+        Waypoint {
+            position: if free { moved } else { station.position },
+            look,
+        }
     }
 }
 
@@ -451,6 +589,61 @@ mod tests {
                 max_turn < 1.0,
                 "scene {scene_index}: max turn {max_turn} deg"
             );
+        }
+    }
+
+    /// For each pose of `held_out`, the distance to the nearest pose of `seen` whose optical
+    /// axis is within 15 degrees (infinite where none is).
+    fn nearest_similar_view_m(held_out: &[Se3], seen: &[Se3]) -> Vec<f64> {
+        let axis = |p: &Se3| p.rotation * Vector3::z();
+        held_out
+            .iter()
+            .map(|h| {
+                seen.iter()
+                    .filter(|s| axis(h).dot(&axis(s)) >= 15f64.to_radians().cos())
+                    .map(|s| (h.translation - s.translation).norm())
+                    .fold(f64::INFINITY, f64::min)
+            })
+            .collect()
+    }
+
+    fn median(mut v: Vec<f64>) -> f64 {
+        v.sort_by(|a, b| a.total_cmp(b));
+        v[v.len() / 2]
+    }
+
+    #[test]
+    fn walks_of_a_shared_tour_view_what_the_other_walks_view() {
+        for scene_index in 0..2 {
+            let scene = random_scene(1000, scene_index);
+            let walk = |sequence, plan| {
+                hand_held_with(&scene, camera(), 500, 1000, scene_index, sequence, plan)
+            };
+            let (a, b) = (walk(0, WalkPlan::SharedTour), walk(2, WalkPlan::SharedTour));
+            assert_eq!(a.failed_frames + b.failed_frames, 0, "scene {scene_index}");
+            assert_ne!(a.camera_to_world, b.camera_to_world);
+            let tour = median(nearest_similar_view_m(
+                &b.camera_to_world,
+                &a.camera_to_world,
+            ));
+            assert!(tour < 0.25, "scene {scene_index}: median {tour} m");
+            let max_turn = a
+                .camera_to_world
+                .windows(2)
+                .map(|w| w[0].rotation_error_deg(&w[1]))
+                .fold(0.0, f64::max);
+            assert!(
+                max_turn < 1.0,
+                "scene {scene_index}: max turn {max_turn} deg"
+            );
+            // Roaming walks of the same room are the contrast (printed, not asserted: two
+            // random walks may meet).
+            let (c, d) = (walk(0, WalkPlan::Roaming), walk(2, WalkPlan::Roaming));
+            let roam = median(nearest_similar_view_m(
+                &d.camera_to_world,
+                &c.camera_to_world,
+            ));
+            eprintln!("scene {scene_index}: nearest similar view, median: shared tour {tour:.3} m, roaming {roam:.3} m");
         }
     }
 

@@ -27,7 +27,7 @@ use super::layout::{random_scene_with_detail, SceneDetail};
 use super::noise::{SensorModel, SensorOptions};
 use super::render::{render, RenderCamera};
 use super::scene::Scene;
-use super::trajectory::{hand_held, CameraModel};
+use super::trajectory::{hand_held_with, CameraModel, WalkPlan};
 use crate::error::{DataError, Result};
 use crate::frames::FrameFolder;
 use crate::io::{write_atomic, write_png_rgb};
@@ -54,6 +54,9 @@ pub struct SynthConfig {
     /// (the same frames as in the whole dataset: a room and its walks depend on the seed and
     /// their indices only); its split file lists just that sequence.
     pub only_walk: Option<(u32, u32)>,
+    /// How the walks of a room relate: each roams from its own start (the default), or all
+    /// tour the same stations of the room (held-out walks then view what training walks viewed).
+    pub walks: WalkPlan,
 }
 
 impl Default for SynthConfig {
@@ -71,6 +74,7 @@ impl Default for SynthConfig {
             sensor: SensorOptions::default(),
             detail: SceneDetail::FULL,
             only_walk: None,
+            walks: WalkPlan::Roaming,
         }
     }
 }
@@ -357,7 +361,16 @@ impl SequenceJob<'_> {
         write_atomic(dir.join("camera-intrinsics.txt"), intrinsics.as_bytes())?;
         let frames = config.sequence_frames(self.sequence) as usize;
         let (seed, scene, sequence) = (config.seed, self.scene_index, self.sequence);
-        let trajectory = hand_held(self.scene, config.camera(), frames, seed, scene, sequence);
+        let model = config.camera();
+        let trajectory = hand_held_with(
+            self.scene,
+            model,
+            frames,
+            seed,
+            scene,
+            sequence,
+            config.walks,
+        );
         let sensor = SensorModel::new(config.sensor, seed, scene, sequence);
         trajectory
             .camera_to_world
