@@ -64,7 +64,8 @@ pub enum WalkPlan {
     /// Every walk of a room goes back and forth along the same [`TOUR_STATIONS`] stations
     /// (positions with a look direction, drawn once per room), from a random station in a
     /// random direction, each visit moved by up to [`TOUR_JITTER_M`] and turned by up to
-    /// [`TOUR_JITTER_DEG`]. A walk covers the tour once in about 500 frames.
+    /// [`TOUR_JITTER_DEG`]. With walks of 500 frames, a third walk's nearest similar views
+    /// were 4-7 cm from the first two walks' (median, 4 rooms; README).
     SharedTour,
 }
 
