@@ -20,8 +20,8 @@ use tch::Device;
 
 use crate::pictures::{projection_overlay, truth_match_picture};
 use crate::BadInput;
-use glass_train::pipeline::register;
-use glass_train::sample::{build_sample, SampleOptions};
+use glass_train::pipeline::{evaluate_sample, SampleEvaluation};
+use glass_train::sample::{build_sample, Sample, SampleOptions};
 
 /// The bundled synthetic model: demo-tiny-glass trained on walks 1-2 of 12 `glass synth` rooms
 /// (README, "Training on this machine"), looked up in the source tree the binary was built
@@ -98,32 +98,41 @@ struct HeldOutSummary {
     median_rte_m: f64,
 }
 
-fn held_out_summary(
+/// Every held-out pair through the network and PnP-RANSAC once: the summary, and the sample
+/// and evaluation of pair `shown` (the one the demo prints and draws).
+fn evaluate_held_out(
     model: &glass_model::Matr,
     bench: &MatrBenchmark,
     pairs: &[glass_data::matr::MatrPair],
-    options: &SampleOptions,
+    shown: usize,
     pnp: &glass_geometry::pnp::PnpRansacOptions,
-) -> Result<HeldOutSummary> {
+) -> Result<(HeldOutSummary, Sample, SampleEvaluation)> {
     let (mut registered, mut identity_registered) = (0, 0);
     let (mut rre, mut rte) = (Vec::new(), Vec::new());
-    for pair in pairs {
-        let sample = build_sample(bench, pair, model.config(), options, 0, Device::Cpu)?;
-        let e =
-            glass_train::pipeline::evaluate_sample(model, &sample, &pair.scene_name, pnp, None)?;
+    let mut kept = None;
+    for (index, pair) in pairs.iter().enumerate() {
+        let options = SampleOptions::default();
+        let sample = build_sample(bench, pair, model.config(), &options, 0, Device::Cpu)?;
+        let e = evaluate_sample(model, &sample, &pair.scene_name, pnp, None)?;
         registered += usize::from(e.metrics.registered());
         identity_registered += usize::from(e.identity.is_registered());
-        if let Some(r) = e.metrics.registration {
+        if let Some(r) = &e.metrics.registration {
             rre.push(r.rre_deg);
             rte.push(r.rte_m);
         }
+        if index == shown {
+            kept = Some((sample, e));
+        }
     }
-    Ok(HeldOutSummary {
+    let (sample, evaluation) =
+        kept.ok_or_else(|| anyhow::anyhow!("pair {shown} is not among the held-out pairs"))?;
+    let summary = HeldOutSummary {
         registered,
         identity_registered,
         median_rre_deg: crate::bench::median(&mut rre),
         median_rte_m: crate::bench::median(&mut rte),
-    })
+    };
+    Ok((summary, sample, evaluation))
 }
 
 /// Renders the walks `synth` asks for into `raw` and prepares them into `prepared` as `glass
@@ -273,19 +282,22 @@ pub fn run(
     };
     let bench = MatrBenchmark::open(&prepared)?;
     let pairs = bench.read_split(split)?;
-    let pair = pairs
-        .iter()
-        .max_by(|a, b| a.overlap.total_cmp(&b.overlap))
+    let shown = (0..pairs.len())
+        .max_by(|&a, &b| pairs[a].overlap.total_cmp(&pairs[b].overlap))
         .ok_or_else(|| anyhow::anyhow!("the demo scene ({scene_name}) gave no image-cloud pair"))?;
+    let pair = &pairs[shown];
     say(&format!(
-        "registering {} to {} (overlap {:.2})",
-        pair.image_file, pair.cloud_file, pair.overlap
+        "registering all {} held-out pairs; shown: {} to {} (overlap {:.2})",
+        pairs.len(),
+        pair.image_file,
+        pair.cloud_file,
+        pair.overlap
     ));
-    let options = SampleOptions::default();
-    let sample = build_sample(&bench, pair, model.config(), &options, 0, Device::Cpu)?;
-    let k = sample.intrinsics;
     let pnp = glass_train::pipeline::pnp_options(false, 0, None);
-    let registration = register(&model, &sample.input, &k, &pnp)?;
+    let (held_out, sample, evaluation) = evaluate_held_out(&model, &bench, &pairs, shown, &pnp)?;
+    let k = sample.intrinsics;
+    let registration = &evaluation.registration;
+    let identity = &evaluation.identity;
     let pose = registration.pose.as_ref().map_err(|reason| {
         anyhow::anyhow!(
             "no pose: {reason} ({} correspondences)",
@@ -296,11 +308,6 @@ pub fn run(
         &sample.cloud,
         &sample.cloud_to_camera,
         &pose.cloud_to_camera,
-    );
-    let identity = RegistrationErrors::compute(
-        &sample.cloud,
-        &sample.cloud_to_camera,
-        &glass_geometry::Se3::identity(),
     );
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     let c = &registration.correspondences;
@@ -316,8 +323,6 @@ pub fn run(
         model_config.model.point_backbone.base_voxel_size,
     );
     write_png_rgb(&projection_png, &overlay)?;
-    say(&format!("registering all {} held-out pairs", pairs.len()));
-    let held_out = held_out_summary(&model, &bench, &pairs, &options, &pnp)?;
     Ok(RegisterDemoReport {
         weights: weights.to_path_buf(),
         scene: scene_name,
