@@ -17,6 +17,7 @@ set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$ROOT"
 source scripts/env.sh
+source scripts/protocol-lib.sh
 glass_need_release_binary
 WORK="${1:-runs}"
 EPOCHS="${2:-5}"
@@ -25,20 +26,6 @@ PREP=(--voxel-m 0.05 --overlap-tolerance-m 0.075 --query-every 5)
 [ -d "$WORK/proto-rk-q5" ] || { echo "run scripts/protocol-data.sh first ($WORK/proto-rk-q5 missing)" >&2; exit 2; }
 name=synth-000
 
-# Walks 1 and 2 of DIR's room as two training scenes, walk 3 as the held-out sequence.
-walks_raw() { # SYNTH_DIR RAW
-    local room="$1/$name" raw="$2"
-    for scene in "$name" "$name-w2"; do
-        mkdir -p "$raw/$scene"
-        cp "$room/camera-intrinsics.txt" "$raw/$scene/"
-        printf 'sequence1\n' > "$raw/$scene/TrainSplit.txt"
-        : > "$raw/$scene/TestSplit.txt"
-    done
-    ln -sfn "$(realpath "$room/seq-01")" "$raw/$name/seq-01"
-    ln -sfn "$(realpath "$room/seq-02")" "$raw/$name-w2/seq-01"
-    ln -sfn "$(realpath "$room/seq-03")" "$raw/$name/seq-03"
-    printf 'sequence3\n' > "$raw/$name/TestSplit.txt"
-}
 # FILE's frame into RAW_SEQ_DIR, by symlink.
 link() { ln -sfn "$(realpath "$1")" "$2/$(basename "$1")"; }
 prepare() { # RAW OUT [test-as-val]
@@ -52,15 +39,7 @@ walks_raw "$WORK/one-room" "$WORK/one-room-raw"
 prepare one-room-raw one-room-q5 test-as-val
 
 [ -d "$WORK/one-walk" ] || "$GLASS" synth --out "$WORK/one-walk" --scenes 1 --frames 700 --sequences 1 --seed 1000
-walk="$WORK/one-walk-raw/$name"
-mkdir -p "$walk/seq-01" "$walk/seq-02"
-for f in "$WORK/one-walk/$name/seq-01"/frame-*; do
-    n=$((10#$(basename "$f" | cut -c7-12)))
-    if [ "$n" -lt 600 ]; then link "$f" "$walk/seq-01"; else link "$f" "$walk/seq-02"; fi
-done
-cp "$WORK/one-walk/$name/camera-intrinsics.txt" "$walk/"
-printf 'sequence1\nsequence2\n' > "$walk/TrainSplit.txt"
-: > "$walk/TestSplit.txt"
+split_track 600 "$WORK/one-walk-raw/$name" "$WORK/one-walk/$name/camera-intrinsics.txt" "$WORK/one-walk/$name/seq-01"
 prepare one-walk-raw one-walk-q5
 
 for w in 1 2 3; do

@@ -24,30 +24,13 @@ set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$ROOT"
 source scripts/env.sh
+source scripts/protocol-lib.sh
 glass_need_release_binary
 WORK="${1:-runs}"
 SHARED="${GLASS_SHARED_DIR:-$ROOT/../shared}"
 PREP=(--voxel-m 0.05 --overlap-tolerance-m 0.075)
 mkdir -p "$WORK"
 
-# SYNTH_DIR's rooms as a 7-Scenes raw tree RAW: walks 1 and 2 train, walk 3 is the test split.
-walks_raw() { # SYNTH_DIR RAW
-    local raw="$2" room name
-    for room in "$1"/synth-*/; do
-        room="${room%/}"
-        name="$(basename "$room")"
-        for scene in "$name" "$name-w2"; do
-            mkdir -p "$raw/$scene"
-            cp "$room/camera-intrinsics.txt" "$raw/$scene/"
-            printf 'sequence1\n' > "$raw/$scene/TrainSplit.txt"
-            : > "$raw/$scene/TestSplit.txt"
-        done
-        ln -sfn "$(realpath "$room/seq-01")" "$raw/$name/seq-01"
-        ln -sfn "$(realpath "$room/seq-02")" "$raw/$name-w2/seq-01"
-        ln -sfn "$(realpath "$room/seq-03")" "$raw/$name/seq-03"
-        printf 'sequence3\n' > "$raw/$name/TestSplit.txt"
-    done
-}
 # RAW prepared twice: OUT-q5 (every 5th frame a query; val = test) and OUT (the paper's count).
 prepare_walks() { # RAW OUT
     [ -d "$WORK/$2-q5" ] || "$GLASS" prepare 7scenes --raw "$1" --out "$WORK/$2-q5" "${PREP[@]}" --query-every 5
@@ -61,18 +44,8 @@ prepare_walks "$WORK/proto-synth-raw" proto-synth
 walks_raw "$WORK/tour-train" "$WORK/proto-tour-raw"
 prepare_walks "$WORK/proto-tour-raw" proto-tour
 
-rk="$WORK/proto-rk-raw/redkitchen"
-mkdir -p "$rk/seq-01" "$rk/seq-02"
-for dir in "$SHARED/data/real/7scenes-redkitchen" "$SHARED/data/real/7scenes-redkitchen-100-699"; do
-    for f in "$dir"/frame-*; do
-        n=$((10#$(basename "$f" | cut -c7-12)))
-        if [ "$n" -lt 600 ]; then seq=seq-01; else seq=seq-02; fi
-        ln -sfn "$(realpath "$f")" "$rk/$seq/$(basename "$f")"
-    done
-done
-cp "$SHARED/data/real/7scenes-redkitchen-100-699/camera-intrinsics.txt" "$rk/"
-printf 'sequence1\nsequence2\n' > "$rk/TrainSplit.txt"
-: > "$rk/TestSplit.txt"
+split_track 600 "$WORK/proto-rk-raw/redkitchen" "$SHARED/data/real/7scenes-redkitchen-100-699/camera-intrinsics.txt" \
+    "$SHARED/data/real/7scenes-redkitchen" "$SHARED/data/real/7scenes-redkitchen-100-699"
 [ -d "$WORK/proto-rk-q5" ] || "$GLASS" prepare 7scenes --raw "$WORK/proto-rk-raw" --out "$WORK/proto-rk-q5" "${PREP[@]}" --query-every 5
 [ -d "$WORK/proto-rk" ] || "$GLASS" prepare 7scenes --raw "$WORK/proto-rk-raw" --out "$WORK/proto-rk" "${PREP[@]}"
 for d in proto-synth-q5 proto-synth proto-tour-q5 proto-tour proto-rk-q5 proto-rk; do

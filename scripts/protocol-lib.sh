@@ -1,0 +1,42 @@
+# Sourced by scripts/protocol-data.sh and scripts/diagnose-synth.sh: the 7-Scenes raw trees their
+# runs train and test on, built from rendered rooms and frame folders by symlinks.
+
+# SYNTH_DIR's rooms (`glass synth` output) as a 7-Scenes raw tree RAW: walks 1 and 2 of each
+# room train (as two scenes, `<room>` and `<room>-w2`), walk 3 is the room's test sequence.
+walks_raw() { # SYNTH_DIR RAW
+    local raw="$2" room name scene
+    for room in "$1"/synth-*/; do
+        room="${room%/}"
+        name="$(basename "$room")"
+        for scene in "$name" "$name-w2"; do
+            mkdir -p "$raw/$scene"
+            cp "$room/camera-intrinsics.txt" "$raw/$scene/"
+            printf 'sequence1\n' > "$raw/$scene/TrainSplit.txt"
+            : > "$raw/$scene/TestSplit.txt"
+        done
+        ln -sfn "$(realpath "$room/seq-01")" "$raw/$name/seq-01"
+        ln -sfn "$(realpath "$room/seq-02")" "$raw/$name-w2/seq-01"
+        ln -sfn "$(realpath "$room/seq-03")" "$raw/$name/seq-03"
+        printf 'sequence3\n' > "$raw/$name/TestSplit.txt"
+    done
+}
+
+# The frames of one track (FRAME_DIR..., 7-Scenes `frame-NNNNNN.*` names) as the raw scene
+# SCENE_DIR with the camera INTRINSICS file and two training sequences: frames below CUT as
+# sequence 1, the rest as sequence 2 (`glass prepare` makes the highest-numbered training
+# sequence the val split).
+split_track() { # CUT SCENE_DIR INTRINSICS FRAME_DIR...
+    local cut="$1" scene="$2" dir f n seq
+    mkdir -p "$scene/seq-01" "$scene/seq-02"
+    cp "$3" "$scene/camera-intrinsics.txt"
+    shift 3
+    for dir in "$@"; do
+        for f in "$dir"/frame-*; do
+            n=$((10#$(basename "$f" | cut -c7-12)))
+            if [ "$n" -lt "$cut" ]; then seq=seq-01; else seq=seq-02; fi
+            ln -sfn "$(realpath "$f")" "$scene/$seq/$(basename "$f")"
+        done
+    done
+    printf 'sequence1\nsequence2\n' > "$scene/TrainSplit.txt"
+    : > "$scene/TestSplit.txt"
+}
