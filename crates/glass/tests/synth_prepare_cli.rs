@@ -76,3 +76,39 @@ fn synthetic_scenes_prepare_into_pairs_with_ground_truth() {
     );
     assert!(positives > 10, "{positives} positive patch pairs");
 }
+
+/// `--shared-tour` reaches the trajectories: the same seed gives other camera paths than the
+/// default roaming walks, and every walk's frames are written.
+#[test]
+fn shared_tour_walks_are_other_paths_than_roaming_ones() {
+    let dir = tempfile::tempdir().unwrap();
+    let render = |name: &str, extra: &[&str]| {
+        let out = dir.path().join(name);
+        let mut args = vec![
+            "synth",
+            "--out",
+            out.to_str().unwrap(),
+            "--scenes",
+            "1",
+            "--frames",
+            "6",
+            "--sequences",
+            "3",
+            "--seed",
+            "1000",
+            "--clean",
+        ];
+        args.extend_from_slice(extra);
+        common::ok(&common::glass(&args));
+        out.join("synth-000")
+    };
+    let (roaming, tour) = (render("roaming", &[]), render("tour", &["--shared-tour"]));
+    for seq in ["seq-01", "seq-02", "seq-03"] {
+        let pose = |room: &std::path::Path, frame: u32| {
+            std::fs::read_to_string(room.join(seq).join(format!("frame-{frame:06}.pose.txt")))
+                .unwrap()
+        };
+        assert!((0..2).all(|f| !pose(&tour, f).is_empty()), "{seq}");
+        assert_ne!(pose(&roaming, 0), pose(&tour, 0), "{seq}");
+    }
+}
