@@ -122,15 +122,38 @@ impl ConvBlock {
 
     /// `(B, in, H, W)` -> `(B, out, H', W')`.
     pub fn forward(&self, x: &Tensor) -> Tensor {
-        let mut y = self.conv.forward(x);
+        self.finish(self.conv.forward(x))
+    }
+
+    /// [`ConvBlock::forward`] of an input the caller gives up: it is freed after the
+    /// convolution (in inference, when nothing else holds it), before the norm runs.
+    pub fn forward_owned(&self, x: Tensor) -> Tensor {
+        let y = self.conv.forward(&x);
+        drop(x);
+        self.finish(y)
+    }
+
+    /// Norm and activation of the convolution's output.
+    fn finish(&self, mut y: Tensor) -> Tensor {
         if let Some(norm) = &self.norm {
-            y = norm.forward(&y);
+            y = norm.forward_owned(y);
         }
         if self.act {
             y = leaky_relu_owned(y);
         }
         y
     }
+}
+
+/// `a + b` for an `a` the caller gives up: into `a` when nothing records a graph (inference),
+/// so that no third map of its size is allocated.
+pub fn add_owned(a: Tensor, b: &Tensor) -> Tensor {
+    if a.requires_grad() || b.requires_grad() || a.size() != b.size() {
+        return a + b;
+    }
+    let mut a = a;
+    let _ = a.g_add_(b);
+    a
 }
 
 /// 2D3D-MATR's `BasicBlock`: `conv1` 3x3 (stride) - GN - LReLU, `conv2` 3x3 - GN; the shortcut is
@@ -189,11 +212,11 @@ impl BasicBlock {
 
     /// `(B, in, H, W)` -> `(B, out, H / stride, W / stride)`.
     pub fn forward(&self, x: &Tensor) -> Tensor {
-        let residual = self.conv2.forward(&self.conv1.forward(x));
+        let residual = self.conv2.forward_owned(self.conv1.forward(x));
         let shortcut = match &self.identity {
             Some(identity) => identity.forward(x),
             None => x.shallow_clone(),
         };
-        leaky_relu_owned(shortcut + residual)
+        leaky_relu_owned(add_owned(residual, &shortcut))
     }
 }

@@ -54,6 +54,33 @@ impl GroupNorm {
         )
     }
 
+    /// [`GroupNorm::forward`] of a map the caller gives up, `(B, C, *)`: in place when nothing
+    /// records its graph (inference) and the map is NCHW-contiguous, so that no second map of
+    /// its size is allocated. Two passes for the statistics, as reductions over each group's
+    /// contiguous run that vectorise (the mean, then the norm of the centred group), then the
+    /// affine per channel: `(x - mean_g) * gamma_c / sqrt(var_g + eps) + beta_c`, equal to
+    /// libtorch's kernel up to rounding. Channels-last maps go to libtorch's kernel: the same
+    /// reductions over their strided groups round worse than the parity tests allow.
+    pub fn forward_owned(&self, x: Tensor) -> Tensor {
+        if x.requires_grad() || !x.is_contiguous() {
+            return self.forward(&x);
+        }
+        let size = x.size();
+        let (batch, channels) = (size[0], size[1]);
+        let per_group = channels / self.groups;
+        let mut grouped = x.view([batch, self.groups, -1]);
+        let count = grouped.size()[2] as f64;
+        let mean = grouped.mean_dim(-1, true, None); // (B, G, 1)
+        let _ = grouped.g_sub_(&mean);
+        let norm = grouped.norm_scalaropt_dim(2.0, [-1], true); // (B, G, 1)
+        let rstd = (norm.square() / count + 1e-5).rsqrt();
+        let scale = self.weight.view([1, self.groups, per_group]) * &rstd; // (B, G, C/G)
+        let mut per_channel = x.view([batch, channels, -1]);
+        let _ = per_channel.g_mul_(&scale.view([batch, channels, 1]));
+        let _ = per_channel.g_add_(&self.bias.view([1, channels, 1]));
+        x
+    }
+
     /// vision3d `GroupNormPackMode`: `(N, C)` seen as one `(1, C, N)` sample -> `(N, C)`.
     pub fn forward_packed(&self, x: &Tensor) -> Tensor {
         let y = self.forward(&x.transpose(0, 1).unsqueeze(0));
