@@ -192,32 +192,39 @@ fn an_existing_output_is_kept_unless_overwrite() {
 }
 
 /// One walk alone (`only_walk`) is the same frames, byte for byte, as that walk of the whole
-/// dataset, and its room's split files list only it.
+/// dataset, with roaming walks and with a shared tour (what `glass demo --scene synthetic`
+/// renders), and its room's split files list only it.
 #[test]
 fn one_walk_alone_equals_that_walk_of_the_dataset() {
-    let dir = tempfile::tempdir().unwrap();
-    let (all, one) = (dir.path().join("all"), dir.path().join("one"));
-    write_dataset(&all, &small_config(2, 9, 3, 17), false, &|| {}).unwrap();
-    let config = SynthConfig {
-        only_walk: Some((1, 2)),
-        ..small_config(2, 9, 3, 17)
-    };
-    write_dataset(&one, &config, false, &|| {}).unwrap();
-    let (all, one) = (tree(&all), tree(&one));
-    let walk: Vec<&String> = one.keys().filter(|k| k.contains("seq-03")).collect();
-    assert!(
-        walk.len() >= 3 * 3,
-        "3 frames of colour, depth and pose: {walk:?}"
-    );
-    for name in &walk {
-        assert_eq!(one[*name], all[*name], "{name}");
+    for walks in [WalkPlan::Roaming, WalkPlan::SharedTour] {
+        let dir = tempfile::tempdir().unwrap();
+        let (all, one) = (dir.path().join("all"), dir.path().join("one"));
+        let whole = SynthConfig {
+            walks,
+            ..small_config(2, 9, 3, 17)
+        };
+        write_dataset(&all, &whole, false, &|| {}).unwrap();
+        let config = SynthConfig {
+            only_walk: Some((1, 2)),
+            ..whole.clone()
+        };
+        write_dataset(&one, &config, false, &|| {}).unwrap();
+        let (all, one) = (tree(&all), tree(&one));
+        let walk: Vec<&String> = one.keys().filter(|k| k.contains("seq-03")).collect();
+        assert!(
+            walk.len() >= 3 * 3,
+            "{walks:?}: 3 frames of colour, depth and pose: {walk:?}"
+        );
+        for name in &walk {
+            assert_eq!(one[*name], all[*name], "{walks:?}: {name}");
+        }
+        assert!(one.keys().all(|k| !k.starts_with("synth-000")));
+        assert!(one
+            .keys()
+            .all(|k| !k.contains("seq-01") && !k.contains("seq-02")));
+        assert_eq!(one["synth-001/TestSplit.txt"], b"sequence3\n");
+        assert_eq!(one["synth-001/TrainSplit.txt"], b"");
     }
-    assert!(one.keys().all(|k| !k.starts_with("synth-000")));
-    assert!(one
-        .keys()
-        .all(|k| !k.contains("seq-01") && !k.contains("seq-02")));
-    assert_eq!(one["synth-001/TestSplit.txt"], b"sequence3\n");
-    assert_eq!(one["synth-001/TrainSplit.txt"], b"");
     let bad = SynthConfig {
         only_walk: Some((2, 0)),
         ..small_config(2, 9, 3, 17)

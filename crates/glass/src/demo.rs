@@ -1,7 +1,9 @@
 //! `glass demo`: the main job on its embedded default.
 //!
 //! With the bundled weights (`crates/glass/assets/demo-tiny-glass.safetensors`) or `--weights`,
-//! the demo registers a newly rendered synthetic room with the network ([`crate::demo_register`]).
+//! the demo renders a walk of a synthetic room that the weights were not trained on and registers
+//! its pairs with the network; `--scene redkitchen` does the same on the real Red Kitchen frames
+//! 600-699 with the bundled Red Kitchen model ([`crate::demo_register`]).
 //! Without them, or with `--geometry`, it is the geometry core on real data: it fuses frames 0-24 of the
 //! 7-Scenes Red Kitchen frames into one cloud (world frame), voxelises it at 2.5 cm, estimates PCA
 //! normals oriented towards the fragment's middle camera, projects the cloud into frame 50 with a
@@ -56,16 +58,16 @@ pub struct DemoArgs {
     /// them).
     #[arg(long)]
     pub weights: Option<PathBuf>,
-    /// What the learned demo registers: the real Red Kitchen frames 600-699, held out from the
-    /// bundled Red Kitchen model's training (frames 0-599; the default when that model is
-    /// bundled), or walk 3 of a synthetic training room (--seed, --room), held out from the
-    /// bundled synthetic model's training.
+    /// What the learned demo registers: walk 3 of a synthetic training room (--seed, --room),
+    /// held out from the bundled synthetic model's training (the default when that model is
+    /// bundled), or the real Red Kitchen frames 600-699, held out from the bundled Red Kitchen
+    /// model's training (frames 0-599).
     #[arg(long, value_enum)]
     pub scene: Option<DemoSceneKind>,
     /// Seed of the learned demo's synthetic rooms (the bundled weights' training rooms).
     #[arg(long, default_value_t = crate::demo_register::DEMO_ROOMS_SEED)]
     pub seed: u64,
-    /// The room (0-11) whose third walk, never trained on, the learned demo registers.
+    /// The room (0-3) whose third walk, never trained on, the learned demo registers.
     #[arg(long, default_value_t = crate::demo_register::DEMO_ROOM)]
     pub room: u32,
 }
@@ -109,13 +111,13 @@ struct StageSeconds {
 pub fn run(args: &DemoArgs) -> Result<()> {
     if !args.geometry {
         use crate::demo_register::{bundled_redkitchen_weights, bundled_weights};
-        let kind = args
-            .scene
-            .unwrap_or(if bundled_redkitchen_weights().is_file() {
+        let kind = args.scene.unwrap_or(
+            if !bundled_weights().is_file() && bundled_redkitchen_weights().is_file() {
                 DemoSceneKind::Redkitchen
             } else {
                 DemoSceneKind::Synthetic
-            });
+            },
+        );
         let bundled = match kind {
             DemoSceneKind::Redkitchen => bundled_redkitchen_weights(),
             DemoSceneKind::Synthetic => bundled_weights(),

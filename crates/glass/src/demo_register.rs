@@ -12,7 +12,7 @@ use glass_data::io::write_png_rgb;
 use glass_data::matr::MatrBenchmark;
 use glass_data::prepare::overlap::OverlapParams;
 use glass_data::prepare::{prepare, DatasetKind, PrepareConfig};
-use glass_data::synth::{write_dataset, SensorOptions, SynthConfig};
+use glass_data::synth::{write_dataset, SensorOptions, SynthConfig, WalkPlan};
 use glass_geometry::metrics::RegistrationErrors;
 use glass_model::{checkpoint, MatrConfig};
 use serde::Serialize;
@@ -23,9 +23,9 @@ use crate::BadInput;
 use glass_train::pipeline::{evaluate_sample, SampleEvaluation};
 use glass_train::sample::{build_sample, Sample, SampleOptions};
 
-/// The bundled synthetic model: demo-tiny-glass trained on walks 1-2 of 12 `glass synth` rooms
-/// (README, "Training on this machine"), looked up in the source tree the binary was built
-/// from.
+/// The bundled synthetic model: demo-tiny-glass trained on walks 1-2 of the 4 shared-tour rooms
+/// of [`held_out_walk`] (README, "Training on this machine"), looked up in the source tree the
+/// binary was built from.
 pub fn bundled_weights() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/demo-tiny-glass.safetensors")
 }
@@ -47,9 +47,11 @@ pub enum DemoScene {
 /// The Red Kitchen frames the demo registers: the validation part of the track.
 const REDKITCHEN_FRAMES: std::ops::Range<u32> = 600..700;
 
-/// Seed of the synthetic rooms of the bundled weights (`scripts/protocol-data.sh`: 12 rooms of
-/// `glass synth --seed 1000`, walks 1-2 trained on, walk 3 held out).
+/// Seed of the synthetic rooms of the bundled weights (`scripts/protocol-data.sh`: 4 rooms of
+/// `glass synth --seed 1000 --frames 1500 --shared-tour`, walks 1-2 trained on, walk 3 held out).
 pub const DEMO_ROOMS_SEED: u64 = 1000;
+/// How many rooms those are.
+pub const DEMO_ROOMS: u32 = 4;
 /// The demo's room of them (0-based) and its held-out walk (0-based: walk 3).
 pub const DEMO_ROOM: u32 = 0;
 const HELD_OUT_WALK: u32 = 2;
@@ -211,15 +213,17 @@ fn redkitchen_pairs(frames: &Path, raw: &Path, prepared: &Path, config: &MatrCon
 }
 
 /// The held-out walk (walk 3) of room `room` of the rooms of `seed` (`glass synth --seed SEED
-/// --scenes 12`, 3 walks of 100 frames each), alone.
+/// --scenes 4 --frames 1500 --shared-tour`: 3 walks of 500 frames that tour the same stations
+/// of their room), alone: the same frames as in the whole dataset.
 pub fn held_out_walk(seed: u64, room: u32) -> SynthConfig {
     SynthConfig {
-        scenes: 12,
-        frames_per_scene: 300,
+        scenes: DEMO_ROOMS,
+        frames_per_scene: 1500,
         sequences: 3,
         seed,
         sensor: SensorOptions::default(),
         only_walk: Some((room, HELD_OUT_WALK)),
+        walks: WalkPlan::SharedTour,
         ..SynthConfig::default()
     }
 }

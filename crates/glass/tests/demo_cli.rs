@@ -43,8 +43,8 @@ fn bad_demo_arguments_exit_2() {
         vec!["demo", "--geometry", "--query", "5000"],
         vec!["demo", "--weights", "/nonexistent.safetensors"],
         vec!["demo", "--scene", "moon"],
-        // No synthetic model is bundled: asked for, the demo says so.
-        vec!["demo", "--scene", "synthetic"],
+        // The bundled synthetic model's training rooms are rooms 0-3.
+        vec!["demo", "--scene", "synthetic", "--room", "4"],
     ] {
         let output = glass()
             .args(&args)
@@ -94,19 +94,20 @@ fn learned_demo_reports_errors_against_the_truth() {
     }
 }
 
-/// The default demo: the bundled Red Kitchen model on the real frames 600-699 (never trained
-/// on). Its best pair gets a pose closer to the truth than the identity pose (the fragment's
-/// own camera, the bar a matcher has to clear), and of all the held-out pairs at least half
-/// register (the bar for the Red Kitchen model), where the identity pose registers
-/// fewer; the JSON line carries the errors.
-#[test]
-fn default_demo_registers_the_held_out_red_kitchen_frames() {
+/// Runs `glass demo --json ARGS` with the bundled weights and returns its JSON line, checking
+/// what every learned demo must show: its best pair gets a pose closer to the truth than the
+/// identity pose (the fragment's own camera, the bar a matcher has to clear) and under 5 degrees,
+/// and of all the held-out pairs more register with the model than with the identity pose.
+fn bundled_demo(args: &[&str], asset: &str) -> serde_json::Value {
     let bundled = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("assets/redkitchen-tiny-glass.safetensors");
+        .join("assets")
+        .join(asset);
     assert!(bundled.is_file(), "{} is bundled", bundled.display());
     let out = tempfile::tempdir().unwrap();
     let output = glass()
-        .args(["demo", "--json", "--out"])
+        .args(["demo", "--json"])
+        .args(args)
+        .arg("--out")
         .arg(out.path())
         .output()
         .unwrap();
@@ -115,20 +116,13 @@ fn default_demo_registers_the_held_out_red_kitchen_frames() {
     let line = String::from_utf8(output.stdout).unwrap();
     let r: serde_json::Value = serde_json::from_str(line.trim()).unwrap();
     eprintln!("{line}");
-    assert!(
-        r["scene"].as_str().unwrap().contains("Red Kitchen"),
-        "{line}"
-    );
     let num = |key: &str| r[key].as_f64().unwrap();
     let count = |key: &str| r[key].as_u64().unwrap();
+    assert_eq!(r["weights"].as_str(), bundled.to_str(), "{line}");
     assert!(num("rmse_m") < num("identity_rmse_m"), "{line}");
     assert!(num("rre_deg") < 5.0, "{line}");
     assert!(count("inliers") >= 4, "{line}");
     assert!(count("held_out_pairs") >= 10, "{line}");
-    assert!(
-        2 * count("held_out_registered") >= count("held_out_pairs"),
-        "{line}"
-    );
     assert!(
         count("held_out_registered") > count("held_out_identity_registered"),
         "{line}"
@@ -136,4 +130,40 @@ fn default_demo_registers_the_held_out_red_kitchen_frames() {
     for key in ["rre_deg", "rte_m", "seconds"] {
         assert!(r[key].is_number(), "{key} in {line}");
     }
+    r
+}
+
+/// The default demo: the bundled synthetic model on walk 3 of its first training room (a walk
+/// it was never trained on) registers its best pair to under 5 degrees and 10 cm (the issue's
+/// bar), and at least a third of the walk's pairs.
+#[test]
+fn default_demo_registers_a_held_out_synthetic_walk() {
+    let r = bundled_demo(&[], "demo-tiny-glass.safetensors");
+    assert!(
+        r["scene"].as_str().unwrap().contains("synthetic room 0"),
+        "{r}"
+    );
+    assert!(r["rte_m"].as_f64().unwrap() < 0.1, "{r}");
+    assert!(r["registered"].as_bool().unwrap(), "{r}");
+    let count = |key: &str| r[key].as_u64().unwrap();
+    assert!(
+        3 * count("held_out_registered") >= count("held_out_pairs"),
+        "{r}"
+    );
+}
+
+/// The bundled Red Kitchen model on the real frames 600-699 (never trained on): of all the
+/// held-out pairs at least half register (the bar for the Red Kitchen model).
+#[test]
+fn red_kitchen_demo_registers_the_held_out_frames() {
+    let r = bundled_demo(
+        &["--scene", "redkitchen"],
+        "redkitchen-tiny-glass.safetensors",
+    );
+    assert!(r["scene"].as_str().unwrap().contains("Red Kitchen"), "{r}");
+    let count = |key: &str| r[key].as_u64().unwrap();
+    assert!(
+        2 * count("held_out_registered") >= count("held_out_pairs"),
+        "{r}"
+    );
 }
