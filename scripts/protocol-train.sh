@@ -8,6 +8,10 @@
 #   WORK/t-tour-glass    configs/demo-tiny-glass.toml on the shared-tour rooms (walks 1-2), in
 #                        epochs of 1,500 pairs (--epoch-pairs: each a new shuffle of all)
 #   WORK/t-tour-matr     its baseline configs/demo-tiny.toml, the same way
+#   WORK/t-tour-glass-c  (only when named in RUNS) t-tour-glass continued from the bundled
+#                        synthetic model (its epoch 5, whose train state was lost): --init with
+#                        epoch 6's lr (1e-3 x 0.95^5) and seed 7356 (pair orders other than
+#                        epochs 1-5's); its epoch N is epoch 5 + N of the schedule
 # lr 1e-3 (x0.95 per epoch), validation on 40 pairs of the held-out walk / frames 600-699.
 #   bash scripts/protocol-train.sh [WORK_DIR] [EPOCHS]    (default runs/, 60 epochs; reruns resume)
 #   RUNS="t-tour-glass t-tour-matr" bash scripts/protocol-train.sh    (only those runs)
@@ -20,18 +24,31 @@ glass_need_release_binary
 WORK="${1:-runs}"
 EPOCHS="${2:-60}"
 RUNS="${RUNS:-t-synth-glass t-synth-matr t-rk-glass t-tour-glass t-tour-matr}"
-train() { # RUN CONFIG DATA [ARGS...]
-    local run="$1" config="$2" data="$3" resume=()
+train() { # RUN CONFIG DATA [ARGS...]; LR (default 1e-3) and INIT (weights of a fresh run)
+    local run="$1" config="$2" data="$3" start=()
     shift 3
     case " $RUNS " in *" $run "*) ;; *) return 0 ;; esac
-    [ -f "$WORK/$run/train_state.safetensors" ] && resume=(--resume)
+    if [ -f "$WORK/$run/train_state.safetensors" ]; then
+        start=(--resume)
+    elif [ -n "${INIT:-}" ]; then
+        start=(--init "$INIT")
+    fi
     "$GLASS" train --config "configs/$config.toml" --data "$WORK/$data" --out "$WORK/$run" \
-        --epochs "$EPOCHS" --lr 1e-3 --threads 1 --max-val-pairs 40 --keep-epochs \
-        --device "${GLASS_DEVICE:-cpu}" "$@" "${resume[@]}" >> "$WORK/$run.log" 2>&1
+        --epochs "$EPOCHS" --lr "${LR:-1e-3}" --threads 1 --max-val-pairs 40 --keep-epochs \
+        --device "${GLASS_DEVICE:-cpu}" "$@" "${start[@]}" >> "$WORK/$run.log" 2>&1
 }
 train t-synth-glass demo-tiny-glass proto-synth-q5 &
 train t-synth-matr demo-tiny proto-synth-q5 &
 train t-rk-glass demo-tiny-glass proto-rk-q5 &
 train t-tour-glass demo-tiny-glass proto-tour-q5 --epoch-pairs 1500 &
 train t-tour-matr demo-tiny proto-tour-q5 --epoch-pairs 1500 &
+# The bundled synthetic model as commit e02e665 bundled it (t-tour-glass epoch 5).
+tour5="$WORK/t-tour-glass-epoch-005.safetensors"
+mkdir -p "$WORK"
+if [[ " $RUNS " == *" t-tour-glass-c "* && ! -f "$tour5" ]]; then
+    git show e02e665:crates/glass/assets/demo-tiny-glass.safetensors > "$tour5.tmp"
+    mv "$tour5.tmp" "$tour5"
+fi
+LR=7.7378e-4 INIT="$tour5" \
+    train t-tour-glass-c demo-tiny-glass proto-tour-q5 --epoch-pairs 1500 --seed 7356 &
 wait

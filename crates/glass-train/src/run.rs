@@ -10,6 +10,9 @@
 //!   compared at the same epoch (the ablation tables); a fresh run also keeps its initial
 //!   weights as `epoch-000.safetensors`.
 //!
+//! A fresh run starts from the seed's initialisation, or from the weights of a checkpoint
+//! (`init`: fine-tuning, or continuing a run whose train state is lost) with fresh Adam moments.
+//!
 //! A resumed run gives the same losses as an uninterrupted one: the pair order depends on
 //! (seed, epoch) only, every sample's random choices on (seed, epoch, pair index), and
 //! libtorch's CPU kernels are deterministic for a fixed thread count. Samples are built by a
@@ -71,6 +74,9 @@ pub struct TrainOptions {
     pub device: Device,
     /// Continue the run in `out` from its last finished epoch.
     pub resume: bool,
+    /// Start a fresh run from these weights (a checkpoint with the run's config embedded)
+    /// instead of the seed's initialisation; the optimiser starts afresh.
+    pub init: Option<PathBuf>,
     /// Start afresh in a run folder that holds a run.
     pub force: bool,
     /// Use only the first N pairs of each epoch's order (and of the val split).
@@ -356,6 +362,11 @@ fn check_options(o: &TrainOptions) -> Result<()> {
     if o.resume && o.force {
         return Err(bad("--resume and --force exclude each other"));
     }
+    if o.resume && o.init.is_some() {
+        return Err(bad(
+            "--init and --resume exclude each other (a resumed run has its weights)",
+        ));
+    }
     Ok(())
 }
 
@@ -422,7 +433,10 @@ fn start(o: &TrainOptions, config: &MatrConfig, in_use: bool) -> Result<Start> {
             remove_scratch(out)?;
         }
         let seed = o.seed.unwrap_or(DEFAULT_SEED);
-        let model = Matr::new(config, o.device, seed)?;
+        let mut model = Matr::new(config, o.device, seed)?;
+        if let Some(init) = &o.init {
+            load_init(&mut model, config, init)?;
+        }
         if o.keep_epochs {
             // Epoch 0 of a learning curve: the initial weights.
             std::fs::create_dir_all(out).map_err(io_err(out))?;
@@ -452,15 +466,37 @@ fn start(o: &TrainOptions, config: &MatrConfig, in_use: bool) -> Result<Start> {
     Ok(Start { rows, ..start })
 }
 
+/// Loads the weights of `--init` into `model`, whose config must be the one the file embeds
+/// (weights of another architecture would not fit, or would fit and mean something else).
+fn load_init(model: &mut Matr, config: &MatrConfig, path: &Path) -> Result<()> {
+    let file = read_tensor_file(path)?;
+    let embedded = checkpoint::embedded_config(&file, path)?;
+    if embedded.to_toml_string() != config.to_toml_string() {
+        return Err(bad(format!(
+            "--init {}: made with another config than the run's (its config is embedded: \
+             `glass info --weights {}` shows it)",
+            path.display(),
+            path.display()
+        )));
+    }
+    checkpoint::load_weights(model, &file.tensors, path)?;
+    Ok(())
+}
+
 /// The run's config: the given one, or the run folder's when resuming without one.
 fn run_config(o: &TrainOptions) -> Result<MatrConfig> {
     let stored = o.out.join(CONFIG);
-    let config = match (&o.config, o.resume) {
-        (Some(c), _) => c.clone(),
-        (None, true) if stored.is_file() => {
+    let config = match (&o.config, o.resume, &o.init) {
+        (Some(c), _, _) => c.clone(),
+        (None, true, _) if stored.is_file() => {
             MatrConfig::from_toml_file(&stored).map_err(|e| bad(e.to_string()))?
         }
-        (None, _) => return Err(bad("--config is required (a preset or a TOML file)")),
+        (None, false, Some(init)) => checkpoint::embedded_config(&read_tensor_file(init)?, init)?,
+        (None, _, _) => {
+            return Err(bad(
+                "--config is required (a preset or a TOML file, or --init weights)",
+            ))
+        }
     };
     if config.model.point_backbone.neighbour_limits.is_none() {
         return Err(bad(format!(

@@ -70,6 +70,12 @@ pub struct TrainArgs {
     /// losses of an uninterrupted run.
     #[arg(long)]
     pub resume: bool,
+    /// Start this fresh run from the weights of a checkpoint (a `glass train` epoch, a bundled
+    /// model, an imported one) with its config embedded, which must equal --config; the Adam
+    /// moments start at zero and the schedule at --lr. To continue a run whose train state is
+    /// lost, give its next epoch's learning rate as --lr and another --seed (new pair orders).
+    #[arg(long, value_name = "WEIGHTS")]
+    pub init: Option<PathBuf>,
     /// Use only the first N pairs of each epoch's order (and of the val split), for quick runs.
     #[arg(long)]
     pub max_pairs: Option<usize>,
@@ -276,6 +282,7 @@ pub fn run(args: &TrainArgs) -> Result<()> {
         seed: args.seed,
         device,
         resume: args.resume,
+        init: args.init.clone(),
         force: args.force,
         max_pairs: args.max_pairs,
         epoch_pairs: args.epoch_pairs,

@@ -7,6 +7,8 @@
 //!   samples built in the loop (`--prefetch 0`) instead of by the worker thread;
 //! - the label options (--depth-noise/--depth-mask, --label-depth, --labels paper) change the
 //!   normal loss and nothing else;
+//! - `--init` starts a fresh run from a checkpoint's weights exactly (and refuses another
+//!   config's weights or a resumed run);
 //! - a non-finite loss stops with exit code 1 and keeps the last epoch's files;
 //! - bad input exits with code 2 and one line.
 //!
@@ -272,6 +274,31 @@ fn train_resume_gives_the_losses_and_weights_of_a_straight_run() {
     let model = glass_model::checkpoint::load(&straight.join("last.safetensors"), tch::Device::Cpu)
         .unwrap();
     assert!(model.config().model.glass.lge.enabled);
+
+    // --init: a fresh run from epoch 1's weights (config taken from the file) starts from
+    // exactly them and trains on.
+    let epoch1 = straight.join("epoch-001.safetensors");
+    let epoch1_s = epoch1.to_str().unwrap();
+    let from_init = dir.path().join("from-init");
+    train(&from_init, "1", &["--init", epoch1_s, "--keep-epochs"]);
+    assert_same_tensors(&from_init.join("epoch-000.safetensors"), &epoch1);
+    assert_eq!(log_rows(&from_init).len(), 1);
+    let other = dir.path().join("other");
+    let common = [
+        "train",
+        "--data",
+        data_s,
+        "--threads",
+        "1",
+        "--init",
+        epoch1_s,
+    ];
+    let mut another_config = common.to_vec();
+    another_config.extend(["--out", other.to_str().unwrap(), "--config", "tiny"]);
+    assert_bad_input(&another_config, "another config");
+    let mut with_resume = common.to_vec();
+    with_resume.extend(["--out", from_init.to_str().unwrap(), "--resume"]);
+    assert_bad_input(&with_resume, "--init and --resume");
 }
 
 /// Exit code 2 and a single `error: ...` line naming the problem.
