@@ -8,8 +8,10 @@
 # 3. Red Kitchen frames 600-699: every 5th frame (proto-rk-q5, val) and one query per fragment
 #    (proto-rk, val, the paper's count);
 # 4. the shared-tour rooms (t-tour-glass, t-tour-matr at TOUR_EPOCH, default their last epoch):
-#    held-out walk 3 with one query per fragment (proto-tour, test) and the rooms never seen.
-# Reports go to WORK/eval-EPOCH/<run>-<data>.{txt,json} (the tour runs' to WORK/eval-tour-EPOCH/).
+#    held-out walk 3 with one query per fragment (proto-tour, test) and the rooms never seen;
+#    the same for t-tour-glass-c at TOUR_C_EPOCH (default its last; epoch N is the schedule's 5+N).
+# Reports go to WORK/eval-EPOCH/<run>-<data>.{txt,json} (the tour runs' to WORK/eval-tour-EPOCH/,
+# t-tour-glass-c's to WORK/eval-tour-c-EPOCH/).
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$ROOT"
@@ -47,4 +49,11 @@ if [ "$tour_epoch" != 0 ]; then
         ev "$run" proto-tour test "$tour_epoch"
         ev "$run" proto-new-rooms all "$tour_epoch"
     done
+fi
+tour_c_epoch="${TOUR_C_EPOCH:-$(last_epoch t-tour-glass-c)}"
+if [ "$tour_c_epoch" != 0 ]; then
+    out="$WORK/eval-tour-c-$tour_c_epoch"
+    mkdir -p "$out"
+    ev t-tour-glass-c proto-tour test "$tour_c_epoch"
+    ev t-tour-glass-c proto-new-rooms all "$tour_c_epoch"
 fi
