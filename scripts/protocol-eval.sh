@@ -9,9 +9,10 @@
 #    (proto-rk, val, the paper's count);
 # 4. the shared-tour rooms (t-tour-glass, t-tour-matr at TOUR_EPOCH, default their last epoch):
 #    held-out walk 3 with one query per fragment (proto-tour, test) and the rooms never seen;
-#    the same for t-tour-glass-c at TOUR_C_EPOCH (default its last; epoch N is the schedule's 5+N).
+#    the same for t-tour-glass-c at TOUR_C_EPOCH (default its last; epoch N is the schedule's 5+N);
+# 5. t-rk-glass-c at RK_C_EPOCH (default its last; epoch N is the schedule's 34+N) as in 3.
 # Reports go to WORK/eval-EPOCH/<run>-<data>.{txt,json} (the tour runs' to WORK/eval-tour-EPOCH/,
-# t-tour-glass-c's to WORK/eval-tour-c-EPOCH/).
+# t-tour-glass-c's to WORK/eval-tour-c-EPOCH/, t-rk-glass-c's to WORK/eval-rk-c-EPOCH/).
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$ROOT"
@@ -56,4 +57,11 @@ if [ "$tour_c_epoch" != 0 ]; then
     mkdir -p "$out"
     ev t-tour-glass-c proto-tour test "$tour_c_epoch"
     ev t-tour-glass-c proto-new-rooms all "$tour_c_epoch"
+fi
+rk_c_epoch="${RK_C_EPOCH:-$(last_epoch t-rk-glass-c)}"
+if [ "$rk_c_epoch" != 0 ]; then
+    out="$WORK/eval-rk-c-$rk_c_epoch"
+    mkdir -p "$out"
+    ev t-rk-glass-c proto-rk-q5 val "$rk_c_epoch"
+    ev t-rk-glass-c proto-rk val "$rk_c_epoch"
 fi

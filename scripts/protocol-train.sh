@@ -12,6 +12,9 @@
 #                        synthetic model (its epoch 5, whose train state was lost): --init with
 #                        epoch 6's lr (1e-3 x 0.95^5) and seed 7356 (pair orders other than
 #                        epochs 1-5's); its epoch N is epoch 5 + N of the schedule
+#   WORK/t-rk-glass-c    (only when named in RUNS) t-rk-glass continued the same way from the
+#                        bundled Red Kitchen model (its epoch 34): lr 1.7491e-4 (about epoch
+#                        35's, 1e-3 x 0.95^34 = 1.7482e-4), seed 7357
 # lr 1e-3 (x0.95 per epoch), validation on 40 pairs of the held-out walk / frames 600-699.
 #   bash scripts/protocol-train.sh [WORK_DIR] [EPOCHS]    (default runs/, 60 epochs; reruns resume)
 #   RUNS="t-tour-glass t-tour-matr" bash scripts/protocol-train.sh    (only those runs)
@@ -51,4 +54,11 @@ if [[ " $RUNS " == *" t-tour-glass-c "* && ! -f "$tour5" ]]; then
 fi
 LR=7.7378e-4 INIT="$tour5" \
     train t-tour-glass-c demo-tiny-glass proto-tour-q5 --epoch-pairs 1500 --seed 7356 &
+# The bundled Red Kitchen model as commit e36a859 bundled it (t-rk-glass epoch 34).
+rk34="$WORK/t-rk-glass-epoch-034.safetensors"
+if [[ " $RUNS " == *" t-rk-glass-c "* && ! -f "$rk34" ]]; then
+    git show e36a859:crates/glass/assets/redkitchen-tiny-glass.safetensors > "$rk34.tmp"
+    mv "$rk34.tmp" "$rk34"
+fi
+LR=1.7491e-4 INIT="$rk34" train t-rk-glass-c demo-tiny-glass proto-rk-q5 --seed 7357 &
 wait
