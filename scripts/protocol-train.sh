@@ -45,20 +45,21 @@ train t-synth-matr demo-tiny proto-synth-q5 &
 train t-rk-glass demo-tiny-glass proto-rk-q5 &
 train t-tour-glass demo-tiny-glass proto-tour-q5 --epoch-pairs 1500 &
 train t-tour-matr demo-tiny proto-tour-q5 --epoch-pairs 1500 &
+# A bundled file as a commit had it, the start of a continued run named in RUNS.
+from_git() { # RUN COMMIT PATH OUT
+    case " $RUNS " in *" $1 "*) ;; *) return 0 ;; esac
+    [ -f "$4" ] && return 0
+    mkdir -p "$(dirname "$4")"
+    git show "$2:$3" > "$4.tmp"
+    mv "$4.tmp" "$4"
+}
 # The bundled synthetic model as commit e02e665 bundled it (t-tour-glass epoch 5).
 tour5="$WORK/t-tour-glass-epoch-005.safetensors"
-mkdir -p "$WORK"
-if [[ " $RUNS " == *" t-tour-glass-c "* && ! -f "$tour5" ]]; then
-    git show e02e665:crates/glass/assets/demo-tiny-glass.safetensors > "$tour5.tmp"
-    mv "$tour5.tmp" "$tour5"
-fi
+from_git t-tour-glass-c e02e665 crates/glass/assets/demo-tiny-glass.safetensors "$tour5"
 LR=7.7378e-4 INIT="$tour5" \
     train t-tour-glass-c demo-tiny-glass proto-tour-q5 --epoch-pairs 1500 --seed 7356 &
 # The bundled Red Kitchen model as commit e36a859 bundled it (t-rk-glass epoch 34).
 rk34="$WORK/t-rk-glass-epoch-034.safetensors"
-if [[ " $RUNS " == *" t-rk-glass-c "* && ! -f "$rk34" ]]; then
-    git show e36a859:crates/glass/assets/redkitchen-tiny-glass.safetensors > "$rk34.tmp"
-    mv "$rk34.tmp" "$rk34"
-fi
+from_git t-rk-glass-c e36a859 crates/glass/assets/redkitchen-tiny-glass.safetensors "$rk34"
 LR=1.7491e-4 INIT="$rk34" train t-rk-glass-c demo-tiny-glass proto-rk-q5 --seed 7357 &
 wait

@@ -433,10 +433,10 @@ fn start(o: &TrainOptions, config: &MatrConfig, in_use: bool) -> Result<Start> {
             remove_scratch(out)?;
         }
         let seed = o.seed.unwrap_or(DEFAULT_SEED);
-        let mut model = Matr::new(config, o.device, seed)?;
-        if let Some(init) = &o.init {
-            load_init(&mut model, config, init)?;
-        }
+        let model = match &o.init {
+            Some(init) => load_init(config, init, o.device)?,
+            None => Matr::new(config, o.device, seed)?,
+        };
         if o.keep_epochs {
             // Epoch 0 of a learning curve: the initial weights.
             std::fs::create_dir_all(out).map_err(io_err(out))?;
@@ -466,12 +466,11 @@ fn start(o: &TrainOptions, config: &MatrConfig, in_use: bool) -> Result<Start> {
     Ok(Start { rows, ..start })
 }
 
-/// Loads the weights of `--init` into `model`, whose config must be the one the file embeds
-/// (weights of another architecture would not fit, or would fit and mean something else).
-fn load_init(model: &mut Matr, config: &MatrConfig, path: &Path) -> Result<()> {
-    let file = read_tensor_file(path)?;
-    let embedded = checkpoint::embedded_config(&file, path)?;
-    if embedded.to_toml_string() != config.to_toml_string() {
+/// The model of `--init`, whose embedded config must be the run's (weights of another
+/// architecture would not fit, or would fit and mean something else).
+fn load_init(config: &MatrConfig, path: &Path, device: Device) -> Result<Matr> {
+    let model = checkpoint::load(path, device)?;
+    if model.config().to_toml_string() != config.to_toml_string() {
         return Err(bad(format!(
             "--init {}: made with another config than the run's (its config is embedded: \
              `glass info --weights {}` shows it)",
@@ -479,8 +478,7 @@ fn load_init(model: &mut Matr, config: &MatrConfig, path: &Path) -> Result<()> {
             path.display()
         )));
     }
-    checkpoint::load_weights(model, &file.tensors, path)?;
-    Ok(())
+    Ok(model)
 }
 
 /// The run's config: the given one, or the run folder's when resuming without one.
