@@ -354,12 +354,14 @@ impl PointBackbone {
         let f3 = self.encode_stage(2, &f2, pyramid);
         let f4 = self.encode_stage(3, &f3, pyramid);
 
-        let up3 = knn_interpolate(&pts[2], &pts[3], &f4, &pyramid.upsampling[2]);
-        let latent_s3 = self.decoder3.forward(&Tensor::cat(&[&up3, &f3], 1));
-        let up2 = knn_interpolate(&pts[1], &pts[2], &latent_s3, &pyramid.upsampling[1]);
-        let latent_s2 = self.decoder2.forward(&Tensor::cat(&[&up2, &f2], 1));
-        let up1 = knn_interpolate(&pts[0], &pts[1], &latent_s2, &pyramid.upsampling[0]);
-        let latent_s1 = self.decoder1.forward(&Tensor::cat(&[&up1, &f1], 1));
+        // decoder_i(cat([interp(coarse), skip])), the interpolation (linear in the rows) taking
+        // the decoder's product first: on the coarse rows, and fewer channels to move.
+        let up = |i: usize| {
+            move |x: &Tensor| knn_interpolate(&pts[i], &pts[i + 1], x, &pyramid.upsampling[i])
+        };
+        let latent_s3 = self.decoder3.forward_mapped_cat(&f4, &f3, up(2));
+        let latent_s2 = self.decoder2.forward_mapped_cat(&latent_s3, &f2, up(1));
+        let latent_s1 = self.decoder1.forward_mapped_cat(&latent_s2, &f1, up(0));
         Ok(PointFeatures {
             coarse: f4,
             latent_s3,

@@ -387,10 +387,58 @@ impl KpResidualBlock {
 /// over each row with a zero pad row (so a row's max is never below 0 when it has pads). One
 /// `embedding_bag` (max) instead of an `(M, H, C)` gather: the same values, and the gradient of
 /// a row goes to its arg-max.
+///
+/// On the CPU the arg-max rows are found by one loop over the table (no gradient) and the
+/// maxima gathered from them: the same values and gradient routing (the first maximum of a row
+/// wins, as in `embedding_bag`), but a backward of `M C` scattered elements instead of the
+/// bag's sorted `M H` rows (a fifth of the time on the demo fragments).
 pub fn local_max_pool(feats: &Tensor, neighbours: &Tensor) -> Tensor {
     let pad = feats.narrow(0, 0, 1).zeros_like();
     let padded = Tensor::cat(&[feats, &pad], 0);
+    if padded.device() == tch::Device::Cpu && padded.kind() == Kind::Float {
+        let rows = tch::no_grad(|| argmax_rows_cpu(&padded, neighbours));
+        return padded.gather(0, &rows, false);
+    }
     bag(&padded, neighbours, None, BAG_MAX)
+}
+
+/// Per row `m` of `neighbours (M, H)` and channel `c`, the row `j` of `feats (N, C)` (float)
+/// among those the table names whose `feats[j, c]` is largest, the first on ties: `(M, C)`
+/// int64.
+fn argmax_rows_cpu(feats: &Tensor, neighbours: &Tensor) -> Tensor {
+    let f = feats.detach().contiguous();
+    let nb = neighbours.to_kind(Kind::Int64).contiguous();
+    let (n, c) = (f.size()[0] as usize, f.size()[1] as usize);
+    let (m, h) = (nb.size()[0] as usize, nb.size()[1] as usize);
+    // SAFETY: both tensors are contiguous CPU tensors of the kinds and element counts given;
+    // they live until the end of this function and nothing writes them.
+    let (f, nb) = unsafe {
+        (
+            std::slice::from_raw_parts(f.data_ptr() as *const f32, n * c),
+            std::slice::from_raw_parts(nb.data_ptr() as *const i64, m * h),
+        )
+    };
+    let mut rows = vec![0i64; m * c];
+    let mut best = vec![0f32; c];
+    for (mi, out) in rows.chunks_exact_mut(c.max(1)).enumerate().take(m) {
+        let table = &nb[mi * h..(mi + 1) * h];
+        for (col, &j) in table.iter().enumerate() {
+            let ju = j.clamp(0, n as i64 - 1) as usize;
+            let row = &f[ju * c..(ju + 1) * c];
+            if col == 0 {
+                best.copy_from_slice(row);
+                out.fill(ju as i64);
+                continue;
+            }
+            for ((b, o), &v) in best.iter_mut().zip(out.iter_mut()).zip(row) {
+                if v > *b {
+                    *b = v;
+                    *o = ju as i64;
+                }
+            }
+        }
+    }
+    Tensor::from_slice(&rows).view([m as i64, c as i64])
 }
 
 /// `embedding_bag` modes.
@@ -428,6 +476,20 @@ pub fn knn_interpolate(
     s_feats: &Tensor,
     neighbours: &Tensor,
 ) -> Tensor {
+    let (weights, real) = if q_points.device() == tch::Device::Cpu {
+        interpolation_weights_cpu(q_points, s_points, neighbours)
+    } else {
+        interpolation_weights_ops(q_points, s_points, neighbours)
+    };
+    bag(s_feats, &real, Some(&weights), BAG_SUM)
+}
+
+/// [`knn_interpolate`]'s weights `(N, H)` and pad-free table in tensor ops (any device).
+fn interpolation_weights_ops(
+    q_points: &Tensor,
+    s_points: &Tensor,
+    neighbours: &Tensor,
+) -> (Tensor, Tensor) {
     let n_support = s_points.size()[0];
     let weights = tch::no_grad(|| {
         let padded_points = Tensor::cat(&[s_points, &s_points.narrow(0, 0, 1).zeros_like()], 0);
@@ -440,7 +502,62 @@ pub fn knn_interpolate(
         &weights / (weights.sum_dim_intlist(1, true, None) + 1e-8)
     });
     let real = neighbours.masked_fill(&neighbours.eq(n_support), 0);
-    bag(s_feats, &real, Some(&weights), BAG_SUM)
+    (weights, real)
+}
+
+/// [`knn_interpolate`]'s weights on the CPU in one loop over the table: `(N, H)` float weights
+/// and the table with its pads pointing at row 0 (weight 0).
+fn interpolation_weights_cpu(
+    q_points: &Tensor,
+    s_points: &Tensor,
+    neighbours: &Tensor,
+) -> (Tensor, Tensor) {
+    let host = |t: &Tensor, kind: Kind| t.detach().to_kind(kind).contiguous();
+    let (q, s, nb) = (
+        host(q_points, Kind::Float),
+        host(s_points, Kind::Float),
+        host(neighbours, Kind::Int64),
+    );
+    let (n, h) = (nb.size()[0] as usize, nb.size()[1] as usize);
+    let m = s.size()[0] as usize;
+    // SAFETY: the three tensors are contiguous CPU tensors of the kinds just set, with the
+    // element counts given; they live until the end of this function and nothing writes them.
+    let (q, s, nb) = unsafe {
+        (
+            std::slice::from_raw_parts(q.data_ptr() as *const f32, n * 3),
+            std::slice::from_raw_parts(s.data_ptr() as *const f32, m * 3),
+            std::slice::from_raw_parts(nb.data_ptr() as *const i64, n * h),
+        )
+    };
+    let mut weights = vec![0f32; n * h];
+    let mut real = vec![0i64; n * h];
+    for i in 0..n {
+        let qi = &q[i * 3..i * 3 + 3];
+        let (w, r) = (
+            &mut weights[i * h..(i + 1) * h],
+            &mut real[i * h..(i + 1) * h],
+        );
+        let mut sum = 0f32;
+        for col in 0..h {
+            let j = nb[i * h + col];
+            let Some(j) = usize::try_from(j).ok().filter(|&j| j < m) else {
+                continue; // a pad: weight 0 on row 0
+            };
+            let sj = &s[j * 3..j * 3 + 3];
+            let (dx, dy, dz) = (qi[0] - sj[0], qi[1] - sj[1], qi[2] - sj[2]);
+            w[col] = 1.0 / (dx * dx + dy * dy + dz * dz + 1e-8);
+            r[col] = j as i64;
+            sum += w[col];
+        }
+        let norm = sum + 1e-8;
+        for x in w.iter_mut() {
+            *x /= norm;
+        }
+    }
+    (
+        Tensor::from_slice(&weights).view([n as i64, h as i64]),
+        Tensor::from_slice(&real).view([n as i64, h as i64]),
+    )
 }
 
 #[cfg(test)]
@@ -568,6 +685,49 @@ mod tests {
                 "shell point {i}"
             );
         }
+    }
+
+    /// The CPU max-pool (arg-max loop and gather) equals the bag's in values and gradients,
+    /// and the CPU interpolation weights equal the tensor ops'.
+    #[test]
+    fn cpu_max_pool_and_interpolation_weights_equal_the_tensor_ops() {
+        init::seed(8);
+        let (n, m, h, c) = (30i64, 12i64, 5i64, 7i64);
+        let feats = Tensor::from_slice(&init::uniform((n * c) as usize, -1.0, 1.0))
+            .view([n, c])
+            .set_requires_grad(true);
+        let cols: Vec<i64> = init::uniform((m * h) as usize, 0.0, (n + 1) as f64)
+            .iter()
+            .map(|&x| (x as i64).min(n))
+            .collect();
+        let table = Tensor::from_slice(&cols).view([m, h]);
+        let upstream = Tensor::from_slice(&init::uniform((m * c) as usize, -1.0, 1.0)).view([m, c]);
+        let ours = local_max_pool(&feats, &table);
+        let ours_grad = Tensor::run_backward(
+            &[&(&ours * &upstream).sum(Kind::Float)],
+            &[&feats],
+            false,
+            false,
+        );
+        let padded = Tensor::cat(&[&feats, &feats.narrow(0, 0, 1).zeros_like()], 0);
+        let want = bag(&padded, &table, None, BAG_MAX);
+        let want_grad = Tensor::run_backward(
+            &[&(&want * &upstream).sum(Kind::Float)],
+            &[&feats],
+            false,
+            false,
+        );
+        assert!(ours.equal(&want), "max-pool values");
+        assert!(ours_grad[0].equal(&want_grad[0]), "max-pool gradients");
+        assert!(ours_grad[0].abs().sum(Kind::Float).double_value(&[]) > 0.0);
+
+        let s_points = Tensor::from_slice(&init::uniform((n * 3) as usize, -0.1, 0.1)).view([n, 3]);
+        let q_points = s_points.narrow(0, 0, m) * 0.9 + 0.01;
+        let (w_cpu, r_cpu) = interpolation_weights_cpu(&q_points, &s_points, &table);
+        let (w_ops, r_ops) = interpolation_weights_ops(&q_points, &s_points, &table);
+        assert!(r_cpu.equal(&r_ops), "pad-free tables");
+        let err = (&w_cpu - &w_ops).abs().max().double_value(&[]);
+        assert!(err < 1e-6, "max |cpu - ops| weight = {err}");
     }
 
     #[test]
