@@ -12,6 +12,7 @@ use tch::{Kind, Tensor};
 
 use crate::config::{CircleLossParams, CoarseLossConfig, FineLossConfig, NegativeOverlapRule};
 use crate::error::{input_err, Result};
+use crate::matching::PixelRows;
 use crate::ops::{
     apply_transform, pairwise_distance_strict, pairwise_sq_distance, pairwise_sq_distance_unit,
 };
@@ -114,8 +115,9 @@ pub fn coarse_loss(
 pub struct FineLossInputs<'a> {
     /// `(H*W, 3)` back-projected pixels in the camera frame (m; 0 where depth is invalid).
     pub img_points: &'a Tensor,
-    /// `(H*W, C)` L2-normalised fine image features.
-    pub img_feats: &'a Tensor,
+    /// The L2-normalised fine image features by pixel index (a `(H*W, C)` table or
+    /// [`crate::model::FineImageFeatures`]).
+    pub img_feats: &'a dyn PixelRows,
     /// `(N0, 3)` fine points in the fragment frame.
     pub pcd_points: &'a Tensor,
     /// `(N0, 2)` float `(h, w)` projection of the fine points with the ground-truth transform.
@@ -186,7 +188,7 @@ pub fn fine_loss(
     let pcd_cam = apply_transform(inputs.pcd_points, inputs.cloud_to_camera);
     let img_points = inputs.img_points.index_select(0, &flat);
     let img_pixels = pairs.pixels_hw.to_kind(Kind::Float);
-    let img_feats = inputs.img_feats.index_select(0, &flat);
+    let img_feats = inputs.img_feats.rows(&flat);
     let pcd_points = pcd_cam.index_select(0, &pairs.pcd_indices);
     let pcd_pixels = inputs.pcd_pixels.index_select(0, &pairs.pcd_indices);
     let pcd_feats = inputs.pcd_feats.index_select(0, &pairs.pcd_indices);

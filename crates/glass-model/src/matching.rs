@@ -174,7 +174,7 @@ impl FineMatches {
 
 /// Pixel features by pixel index: a `(H*W, C)` table, or features computed where they are
 /// read ([`crate::model::FineImageFeatures`]).
-pub trait PixelRows {
+pub trait PixelRows: std::fmt::Debug {
     /// `pixels (*idx)` int64 -> `(*idx, C)`.
     fn rows(&self, pixels: &Tensor) -> Tensor;
 }

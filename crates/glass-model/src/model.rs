@@ -66,8 +66,14 @@ pub struct MatrFeatures {
 /// The L2-normalised fine image features of [`MatrFeatures`].
 #[derive(Debug)]
 pub enum FineImageFeatures {
-    /// `(H*W, C_f)`: every pixel ([`Matr::features`], training).
-    Full(Tensor),
+    /// Every pixel's row ([`Matr::features`], training): `raw (H*W, C_f)` before the L2
+    /// normalisation, which runs on the rows where they are read (the losses read a few
+    /// thousand pixels; normalising a 640x480 map and its gradient first cost ~10 % of a
+    /// matr-small training step), and on the whole `table` once when it is asked for.
+    Full {
+        raw: Tensor,
+        table: OnceLock<Tensor>,
+    },
     /// Computed where fine matching reads them ([`Matr::forward`], inference): pixel by pixel
     /// while the pixels asked for are under half the map, else the whole map once (`table`).
     OnDemand {
@@ -80,7 +86,7 @@ impl FineImageFeatures {
     /// The `(H*W, C_f)` table; an error when the features were computed on demand.
     pub fn full(&self) -> Result<&Tensor> {
         match self {
-            Self::Full(table) => Ok(table),
+            Self::Full { raw, table } => Ok(table.get_or_init(|| l2_normalize(raw, 1))),
             Self::OnDemand { .. } => Err(input_err(
                 "the fine image features were computed on demand (Matr::forward); \
                  Matr::features gives every pixel's",
@@ -94,7 +100,7 @@ impl PixelRows for FineImageFeatures {
     /// pixel is computed once.
     fn rows(&self, pixels: &Tensor) -> Tensor {
         let (head, table) = match self {
-            Self::Full(table) => return gather_rows(table, pixels),
+            Self::Full { raw, .. } => return l2_normalize(&gather_rows(raw, pixels), -1),
             Self::OnDemand { head, table } => (head, table),
         };
         if let Some(table) = table.get() {
@@ -535,7 +541,10 @@ impl Matr {
                 if self.config.model.center_features {
                     img_fine = centre_rows(&img_fine);
                 }
-                FineImageFeatures::Full(l2_normalize(&img_fine, 1))
+                FineImageFeatures::Full {
+                    raw: img_fine,
+                    table: OnceLock::new(),
+                }
             }
             FineMap::Deferred(head) => FineImageFeatures::OnDemand {
                 head: head.shallow_clone(),
@@ -671,7 +680,7 @@ impl Matr {
         let pcd_pixels = render(pcd_points, &targets.intrinsics, &targets.cloud_to_camera);
         let inputs = FineLossInputs {
             img_points: &img_points,
-            img_feats: features.img_feats_f.full()?,
+            img_feats: &features.img_feats_f,
             pcd_points,
             pcd_pixels: &pcd_pixels,
             pcd_feats: &features.pcd_feats_f,

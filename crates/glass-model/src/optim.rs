@@ -40,6 +40,9 @@ pub struct Adam {
     /// L2 penalty added to the gradient (torch.optim.Adam's `weight_decay`).
     pub weight_decay: f64,
     state: BTreeMap<String, Moments>,
+    /// The names and flat moment buffers of [`Adam::flat_step`], whose views the moments of
+    /// those names are.
+    flat: Option<(Vec<String>, Tensor, Tensor)>,
 }
 
 fn state_err(path: &Path, reason: impl Into<String>) -> ModelError {
@@ -59,6 +62,7 @@ impl Adam {
             eps: 1e-8,
             weight_decay,
             state: BTreeMap::new(),
+            flat: None,
         }
     }
 
@@ -78,11 +82,60 @@ impl Adam {
                 grads.len()
             )));
         }
+        let (flat, rest) = self.partition(params, grads);
+        if flat.len() > 1 {
+            let (p, g): (Vec<_>, Vec<_>) = flat.into_iter().unzip();
+            self.flat_step(&p, &g)?;
+        } else {
+            self.step_each(flat)?;
+        }
+        self.step_each(rest)
+    }
+
+    /// Splits the parameters with a gradient into the largest set that [`Adam::flat_step`]
+    /// can update together (float32 on the first one's device, at its step count; in training
+    /// all but the modules whose loss starts later) and the rest.
+    #[allow(clippy::type_complexity)]
+    fn partition(
+        &self,
+        params: &[(String, Tensor)],
+        grads: &[Tensor],
+    ) -> (
+        Vec<((String, Tensor), Tensor)>,
+        Vec<((String, Tensor), Tensor)>,
+    ) {
+        let with_grad: Vec<_> = params
+            .iter()
+            .zip(grads)
+            .filter(|(_, g)| g.defined())
+            .map(|((n, p), g)| ((n.clone(), p.shallow_clone()), g.shallow_clone()))
+            .collect();
+        let Some(((_, p0), _)) = with_grad.first() else {
+            return (Vec::new(), Vec::new());
+        };
+        let device = p0.device();
+        // The most common step count among the parameters with a gradient.
+        let mut counts: BTreeMap<i64, usize> = BTreeMap::new();
+        for ((n, _), _) in &with_grad {
+            *counts.entry(self.step_of(n)).or_default() += 1;
+        }
+        let step = counts
+            .iter()
+            .max_by_key(|(_, c)| **c)
+            .map_or(0, |(s, _)| *s);
+        with_grad.into_iter().partition(|((n, p), g)| {
+            p.kind() == Kind::Float
+                && g.kind() == Kind::Float
+                && p.device() == device
+                && g.device() == device
+                && self.step_of(n) == step
+        })
+    }
+
+    /// The update of each parameter on its own (PyTorch's single-tensor Adam).
+    fn step_each(&mut self, items: Vec<((String, Tensor), Tensor)>) -> Result<()> {
         tch::no_grad(|| -> Result<()> {
-            for ((name, param), grad) in params.iter().zip(grads) {
-                if !grad.defined() {
-                    continue;
-                }
+            for ((name, param), grad) in &items {
                 let mut param = param.shallow_clone();
                 let mut g = grad.shallow_clone();
                 if self.weight_decay != 0.0 {
@@ -113,6 +166,101 @@ impl Adam {
             }
             Ok(())
         })
+    }
+
+    /// The update of [`Adam::step`] for parameters of one step count, float32 on one device,
+    /// all with a gradient (see [`Adam::partition`]), as one pass over flat buffers: the
+    /// per-tensor loop spends ~13 small ops on each of hundreds of tensors (most of them norm
+    /// weights and biases); here the gradients and parameters are concatenated once, the
+    /// moments live in two flat buffers (each parameter's moments are views of them), and the
+    /// same elementwise ops run once.
+    fn flat_step(&mut self, params: &[(String, Tensor)], grads: &[Tensor]) -> Result<()> {
+        let Some(first) = params.first() else {
+            return Ok(());
+        };
+        let device = first.1.device();
+        let step = self.step_of(&first.0);
+        let (mut m, mut v) = self.flat_moments(params, device)?;
+        tch::no_grad(|| -> Result<()> {
+            let flat = |ts: Vec<Tensor>| Tensor::f_cat(&ts, 0);
+            let mut g = flat(grads.iter().map(|g| g.reshape([-1])).collect())?;
+            if self.weight_decay != 0.0 {
+                let p = flat(params.iter().map(|(_, p)| p.reshape([-1])).collect())?;
+                let _ = g.f_add_(&(&p * self.weight_decay))?;
+            }
+            let t = (step + 1) as f64;
+            let _ = m.f_lerp_(&g, 1.0 - self.beta1)?;
+            let _ = v.f_mul_scalar_(self.beta2)?;
+            let _ = g.f_mul_(&g.shallow_clone())?; // g^2, in place: g is not read again
+            let _ = v.f_add_(&g.f_mul_scalar_(1.0 - self.beta2)?)?;
+            let bias1 = 1.0 - self.beta1.powf(t);
+            let bias2_sqrt = (1.0 - self.beta2.powf(t)).sqrt();
+            let mut denom = g;
+            denom.f_copy_(&v)?;
+            let _ = denom.f_sqrt_()?;
+            let _ = denom.f_div_scalar_(bias2_sqrt)?;
+            let _ = denom.f_add_scalar_(self.eps)?;
+            let mut update = m.f_div(&denom)?;
+            let _ = update.f_mul_scalar_(self.lr / bias1)?;
+            let mut offset = 0;
+            for (_, param) in params {
+                let n = param.numel() as i64;
+                let mut param = param.shallow_clone();
+                let _ = param.f_sub_(&update.narrow(0, offset, n).view_as(&param))?;
+                offset += n;
+            }
+            Ok(())
+        })?;
+        for (name, _) in params {
+            if let Some(s) = self.state.get_mut(name) {
+                s.step += 1;
+            }
+        }
+        Ok(())
+    }
+
+    /// Flat first and second moments of `params` in their order, each parameter's moments
+    /// made views of them (its old values copied in, zeros for a new parameter); reused while
+    /// they already are exactly these views.
+    fn flat_moments(
+        &mut self,
+        params: &[(String, Tensor)],
+        device: tch::Device,
+    ) -> Result<(Tensor, Tensor)> {
+        if let Some((names, m, v)) = &self.flat {
+            if names.iter().eq(params.iter().map(|(n, _)| n)) {
+                return Ok((m.shallow_clone(), v.shallow_clone()));
+            }
+        }
+        let total: i64 = params.iter().map(|(_, p)| p.numel() as i64).sum();
+        let m = Tensor::f_zeros([total], (Kind::Float, device))?;
+        let v = Tensor::f_zeros([total], (Kind::Float, device))?;
+        let mut offset = 0;
+        for (name, param) in params {
+            let n = param.numel() as i64;
+            let mut m_view = m.narrow(0, offset, n).view_as(param);
+            let mut v_view = v.narrow(0, offset, n).view_as(param);
+            if let Some(s) = self.state.get(name) {
+                tch::no_grad(|| -> Result<()> {
+                    m_view.f_copy_(&s.m)?;
+                    v_view.f_copy_(&s.v)?;
+                    Ok(())
+                })?;
+            }
+            let step = self.step_of(name);
+            self.state.insert(
+                name.clone(),
+                Moments {
+                    step,
+                    m: m_view,
+                    v: v_view,
+                },
+            );
+            offset += n;
+        }
+        let names = params.iter().map(|(n, _)| n.clone()).collect();
+        self.flat = Some((names, m.shallow_clone(), v.shallow_clone()));
+        Ok((m, v))
     }
 
     /// Writes the state (moments and steps per name, hyper-parameters and `metadata`) to
@@ -167,6 +315,7 @@ impl Adam {
             eps: num("adam.eps")?,
             weight_decay: num("adam.weight_decay")?,
             state: BTreeMap::new(),
+            flat: None,
         };
         let mut tensors = file.tensors;
         let names: Vec<String> = tensors
@@ -277,6 +426,57 @@ mod tests {
         for (a, b) in x.iter().zip(want) {
             assert!((a - b).abs() < 1e-6, "{x:?} vs {want:?}");
         }
+    }
+
+    /// The flat update equals the per-tensor one bit for bit (the same elementwise ops on every
+    /// element), also after a step where one parameter had no gradient (its own step count).
+    #[test]
+    fn train_adam_flat_update_equals_the_per_tensor_one() {
+        let make = || {
+            (0..4)
+                .map(|i| {
+                    let values: Vec<f32> = (0..(3 + 5 * i))
+                        .map(|j| (j as f32 * 0.37 + i as f32).sin())
+                        .collect();
+                    (
+                        format!("p{i}"),
+                        Tensor::from_slice(&values).set_requires_grad(true),
+                    )
+                })
+                .collect::<Vec<_>>()
+        };
+        let (flat_params, each_params) = (make(), make());
+        let (mut flat, mut each) = (Adam::new(0.01, 1e-3), Adam::new(0.01, 1e-3));
+        for step in 0..4 {
+            let grads = |params: &[(String, Tensor)]| -> Vec<Tensor> {
+                params
+                    .iter()
+                    .enumerate()
+                    .map(|(i, (_, p))| {
+                        if step == 1 && i == 2 {
+                            Tensor::new() // no gradient this step
+                        } else {
+                            tch::no_grad(|| (p * p * (step as f64 + 1.0)).cos())
+                        }
+                    })
+                    .collect()
+            };
+            let g = grads(&flat_params);
+            flat.step(&flat_params, &g).unwrap();
+            let g = grads(&each_params);
+            let items = each_params
+                .iter()
+                .zip(g)
+                .filter(|(_, g)| g.defined())
+                .map(|((n, p), g)| ((n.clone(), p.shallow_clone()), g))
+                .collect();
+            each.step_each(items).unwrap();
+        }
+        for ((name, a), (_, b)) in flat_params.iter().zip(&each_params) {
+            assert!(a.equal(b), "{name}: flat {a:?} vs per tensor {b:?}");
+            assert_eq!(flat.step_of(name), each.step_of(name));
+        }
+        assert_eq!(flat.step_of("p2"), 3);
     }
 
     #[test]

@@ -130,16 +130,16 @@ fn losses_from_our_ground_truth_match_reference() {
         .map(|l| npy(&format!("img_pyramid_out_{l}")))
         .collect();
     let features = MatrFeatures {
-        img_feats_f: FineImageFeatures::Full(l2_normalize(
-            &image
+        img_feats_f: FineImageFeatures::Full {
+            raw: image
                 .fine
                 .full()
                 .unwrap()
                 .squeeze_dim(0)
                 .view([16, -1])
                 .transpose(0, 1),
-            1,
-        )),
+            table: std::sync::OnceLock::new(),
+        },
         pcd_feats_f: l2_normalize(&npy("pcd_backbone_out_fine"), 1),
         img_feats_c: image_node_features(&levels),
         pcd_feats_c: npy("out_pcd_feats_c"),
