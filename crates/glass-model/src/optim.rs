@@ -8,7 +8,7 @@
 //! `g <- g + wd p`, `m <- lerp(m, g, 1 - b1)`, `v <- b2 v + (1 - b2) g^2`,
 //! `p <- p - lr / (1 - b1^t) * m / (sqrt(v) / sqrt(1 - b2^t) + eps)`.
 //! The moments and the parameter are updated in place, the gradient's storage is reused for
-//! the denominator: two temporaries per tensor.
+//! the denominator and the update: one temporary per tensor.
 
 use std::collections::{BTreeMap, HashMap};
 use std::path::Path;
@@ -156,11 +156,11 @@ impl Adam {
                 let bias2_sqrt = (1.0 - self.beta2.powf(t)).sqrt();
                 // denom reuses g's storage: sqrt(v) / sqrt(bias2) + eps.
                 let mut denom = g;
-                denom.f_copy_(&s.v)?;
-                let _ = denom.f_sqrt_()?;
+                let _ = s.v.f_sqrt_out(&denom)?;
                 let _ = denom.f_div_scalar_(bias2_sqrt)?;
                 let _ = denom.f_add_scalar_(self.eps)?;
-                let mut update = s.m.f_div(&denom)?;
+                // m / denom, into denom's storage too (elementwise: the output may alias).
+                let mut update = s.m.f_div_out(&denom, &denom)?;
                 let _ = update.f_mul_scalar_(self.lr / bias1)?;
                 let _ = param.f_sub_(&update)?;
             }
@@ -196,11 +196,10 @@ impl Adam {
             let bias1 = 1.0 - self.beta1.powf(t);
             let bias2_sqrt = (1.0 - self.beta2.powf(t)).sqrt();
             let mut denom = g;
-            denom.f_copy_(&v)?;
-            let _ = denom.f_sqrt_()?;
+            let _ = v.f_sqrt_out(&denom)?;
             let _ = denom.f_div_scalar_(bias2_sqrt)?;
             let _ = denom.f_add_scalar_(self.eps)?;
-            let mut update = m.f_div(&denom)?;
+            let mut update = m.f_div_out(&denom, &denom)?;
             let _ = update.f_mul_scalar_(self.lr / bias1)?;
             let mut offset = 0;
             for (_, param) in params {

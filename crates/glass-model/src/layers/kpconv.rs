@@ -430,11 +430,12 @@ fn argmax_rows_cpu(feats: &Tensor, neighbours: &Tensor) -> Tensor {
                 out.fill(ju as i64);
                 continue;
             }
+            // Branch-free (selects): which row wins is data-dependent, a branch mispredicts.
+            let ju = ju as i64;
             for ((b, o), &v) in best.iter_mut().zip(out.iter_mut()).zip(row) {
-                if v > *b {
-                    *b = v;
-                    *o = ju as i64;
-                }
+                let take = v > *b;
+                *b = if take { v } else { *b };
+                *o = if take { ju } else { *o };
             }
         }
     }

@@ -59,6 +59,11 @@ pub struct TrainBenchArgs {
     /// Timed steps per line (after one warm-up step); the median is reported.
     #[arg(long, default_value_t = 5)]
     pub steps: usize,
+    /// Rounds of (anchor, ours) per line with an anchor, alternating, so that a slow phase of
+    /// a shared machine falls on both sides: the medians are over all rounds, and each
+    /// round's speedup is listed (`round_speedups`).
+    #[arg(long, default_value_t = 1)]
+    pub rounds: usize,
     /// Where the network runs: cpu, cuda or cuda:N.
     #[arg(long, default_value = "cpu")]
     pub device: String,
@@ -90,6 +95,16 @@ struct StepTimes {
 }
 
 impl StepTimes {
+    /// Adds the timed steps of `other` (a later round); the first losses stay this one's.
+    fn absorb(&mut self, other: StepTimes) {
+        for (name, ms) in other.parts {
+            for v in ms {
+                self.push(name, v);
+            }
+        }
+        self.step.extend(other.step);
+    }
+
     fn push(&mut self, name: &'static str, ms: f64) {
         match self.parts.iter_mut().find(|(n, _)| *n == name) {
             Some((_, v)) => v.push(ms),
@@ -168,6 +183,49 @@ fn time_steps<'a>(
         times.step.push((end - start).as_secs_f64() * 1e3);
     }
     Ok(times)
+}
+
+/// `args.rounds` rounds of the anchor's steps and then ours on `model`, `input`, `targets`:
+/// our step times of all rounds, the anchor's figures as medians over its rounds (`None` when
+/// it did not run), and each round's speedup (the anchor's step over our median step).
+fn alternate_rounds(
+    args: &TrainBenchArgs,
+    model: &Matr,
+    input: &MatrInput,
+    targets: &TrainingTargets,
+) -> Result<(StepTimes, Option<serde_json::Value>, Vec<f64>)> {
+    let mut all = StepTimes::default();
+    let mut anchors = Vec::new();
+    let mut speedups = Vec::new();
+    for round in 0..args.rounds.max(1) {
+        // The anchor first: our steps update the weights it starts from.
+        let anchor = anchor_step(args, model, input, targets);
+        let times = time_steps(model, args.steps, |_| Ok(StepSample::Fixed(input, targets)))?;
+        let ours = median(&mut times.step.clone());
+        if let Some(a) = anchor.as_ref().and_then(|a| a["train_step"].as_f64()) {
+            speedups.push(a / ours);
+        }
+        anchors.extend(anchor);
+        if round == 0 {
+            all = times;
+        } else {
+            all.absorb(times);
+        }
+    }
+    Ok((all, median_object(&anchors), speedups))
+}
+
+/// The key-wise median of the anchor's JSON objects (numbers; other values from the first).
+fn median_object(objects: &[serde_json::Value]) -> Option<serde_json::Value> {
+    let first = objects.first()?.as_object()?;
+    let mut out = first.clone();
+    for (key, value) in out.iter_mut() {
+        let mut numbers: Vec<f64> = objects.iter().filter_map(|o| o[key].as_f64()).collect();
+        if numbers.len() == objects.len() && value.is_number() {
+            *value = median(&mut numbers).into();
+        }
+    }
+    Some(serde_json::Value::Object(out))
 }
 
 /// The anchor's step on the same model, input and ground truth (`None` when it did not run).
@@ -309,8 +367,8 @@ fn fixture_dir(args: &TrainBenchArgs) -> PathBuf {
 }
 
 pub fn run(args: &TrainBenchArgs) -> Result<()> {
-    if args.threads < 1 || args.steps < 1 {
-        return Err(BadInput("--threads and --steps must be >= 1".into()).into());
+    if args.threads < 1 || args.steps < 1 || args.rounds < 1 {
+        return Err(BadInput("--threads, --steps and --rounds must be >= 1".into()).into());
     }
     tch::set_num_threads(args.threads);
     let device = crate::parse_device(&args.device)?;
@@ -374,11 +432,10 @@ pub fn run(args: &TrainBenchArgs) -> Result<()> {
         let base_config = config.clone().with_modules(false, false, false, false);
         let base = Matr::new(&base_config, device, 7351)?;
         let sample = build_sample(&bench, pair, &base_config, &options, 0, device)?;
-        // The anchor first: our steps update the weights it starts from.
-        let anchor = anchor_step(args, &base, &sample.input, &sample.targets);
-        let mut times = time_steps(&base, args.steps, |_| {
-            Ok(StepSample::Fixed(&sample.input, &sample.targets))
-        })?;
+        let (mut times, anchor, speedups) =
+            alternate_rounds(args, &base, &sample.input, &sample.targets)?;
+        let mut extra = extra.to_vec();
+        extra.push(("round_speedups", speedups.into()));
         report_step(
             &mut reporter,
             "train_step_demo_matr",
@@ -395,13 +452,11 @@ pub fn run(args: &TrainBenchArgs) -> Result<()> {
         let pair = ReferencePair::load(&dir, device)?;
         let rows = read_npy(&dir, "train_fine_sel_indices", device)?;
         let targets = pair.targets(&rows)?;
-        let anchor = anchor_step(args, &model, &pair.input, &targets);
-        let mut times = time_steps(&model, args.steps, |_| {
-            Ok(StepSample::Fixed(&pair.input, &targets))
-        })?;
+        let (mut times, anchor, speedups) = alternate_rounds(args, &model, &pair.input, &targets)?;
         let extra = [
             ("threads", args.threads.into()),
             ("points", pair.input.pyramid.len(0).into()),
+            ("round_speedups", speedups.into()),
         ];
         report_step(
             &mut reporter,
@@ -413,9 +468,9 @@ pub fn run(args: &TrainBenchArgs) -> Result<()> {
     }
     if !args.json {
         println!(
-            "{} timed steps after one warm-up, median, {} thread(s); sample building is not in \
-             the step",
-            args.steps, args.threads
+            "{} timed steps after one warm-up, median, {} thread(s), {} round(s) of anchor and \
+             ours alternating; sample building is not in the step",
+            args.steps, args.threads, args.rounds
         );
     }
     Ok(())
