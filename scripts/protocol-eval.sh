@@ -9,7 +9,8 @@
 #    (proto-rk, val, the paper's count);
 # 4. the shared-tour rooms (t-tour-glass, t-tour-matr at TOUR_EPOCH, default their last epoch):
 #    held-out walk 3 with one query per fragment (proto-tour, test) and the rooms never seen;
-#    the same for t-tour-glass-c at TOUR_C_EPOCH (default its last; epoch N is the schedule's 5+N);
+#    the same for t-tour-glass-c at TOUR_C_EPOCH (default its last; epoch N is the schedule's 5+N)
+#    and for t-tour-glass-ft at FT_EPOCH (default its last; to WORK/eval-tour-ft-EPOCH/);
 # 5. t-rk-glass-c at RK_C_EPOCH (default its last; epoch N is the schedule's 34+N) as in 3.
 # Reports go to WORK/eval-EPOCH/<run>-<data>.{txt,json} (the tour runs' to WORK/eval-tour-EPOCH/,
 # t-tour-glass-c's to WORK/eval-tour-c-EPOCH/, t-rk-glass-c's to WORK/eval-rk-c-EPOCH/).
@@ -57,6 +58,13 @@ if [ "$tour_c_epoch" != 0 ]; then
     mkdir -p "$out"
     ev t-tour-glass-c proto-tour test "$tour_c_epoch"
     ev t-tour-glass-c proto-new-rooms all "$tour_c_epoch"
+fi
+ft_epoch="${FT_EPOCH:-$(last_epoch t-tour-glass-ft)}"
+if [ "$ft_epoch" != 0 ]; then
+    out="$WORK/eval-tour-ft-$ft_epoch"
+    mkdir -p "$out"
+    ev t-tour-glass-ft proto-tour test "$ft_epoch"
+    ev t-tour-glass-ft proto-new-rooms all "$ft_epoch"
 fi
 rk_c_epoch="${RK_C_EPOCH:-$(last_epoch t-rk-glass-c)}"
 if [ "$rk_c_epoch" != 0 ]; then

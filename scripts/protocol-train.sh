@@ -15,6 +15,9 @@
 #   WORK/t-rk-glass-c    (only when named in RUNS) t-rk-glass continued the same way from the
 #                        bundled Red Kitchen model (its epoch 34): lr 1.7491e-4 (about epoch
 #                        35's, 1e-3 x 0.95^34 = 1.7482e-4), seed 7357
+#   WORK/t-tour-glass-ft (only when named in RUNS; EPOCHS=8) a low-lr fine-tune of the synthetic
+#                        model bundled by commit 7ce2415 (t-tour-glass-c epoch 16): --init, lr
+#                        1.2e-4 decayed x0.8 per epoch, seed 7401
 # lr 1e-3 (x0.95 per epoch), validation on 40 pairs of the held-out walk / frames 600-699.
 #   bash scripts/protocol-train.sh [WORK_DIR] [EPOCHS]    (default runs/, 60 epochs; reruns resume)
 #   RUNS="t-tour-glass t-tour-matr" bash scripts/protocol-train.sh    (only those runs)
@@ -62,4 +65,9 @@ LR=7.7378e-4 INIT="$tour5" \
 rk34="$WORK/t-rk-glass-epoch-034.safetensors"
 from_git t-rk-glass-c e36a859 crates/glass/assets/redkitchen-tiny-glass.safetensors "$rk34"
 LR=1.7491e-4 INIT="$rk34" train t-rk-glass-c demo-tiny-glass proto-rk-q5 --seed 7357 &
+# The synthetic model as commit 7ce2415 bundled it (t-tour-glass-c epoch 16).
+tour21="$WORK/t-tour-glass-c-epoch-016.safetensors"
+from_git t-tour-glass-ft 7ce2415 crates/glass/assets/demo-tiny-glass.safetensors "$tour21"
+LR=1.2e-4 INIT="$tour21" train t-tour-glass-ft demo-tiny-glass proto-tour-q5 --epoch-pairs 1500 \
+    --lr-decay 0.8 --seed 7401 &
 wait
