@@ -134,10 +134,9 @@ fn bundled_demo(args: &[&str], asset: &str) -> serde_json::Value {
 }
 
 /// The default demo: the bundled synthetic model on walk 3 of its first training room (a walk
-/// it was never trained on) registers its best pair (RMSE under 0.1 m, the paper's RR, and
-/// under 5 degrees) and at least half of the walk's pairs (the bundled epoch: 91 of 122). The
-/// issue's 10 cm on that pair is not asserted: the bundled epoch gets 2.7 degrees and 11 cm
-/// (README, "Training on this machine").
+/// it was never trained on) registers its best pair (RMSE under 0.1 m, the paper's RR) within
+/// the 5 degrees and 10 cm (the bundled epoch: 1.3 degrees, 6.4 cm) and at least half
+/// of the walk's pairs (the bundled epoch: 99 of 122).
 #[test]
 fn default_demo_registers_a_held_out_synthetic_walk() {
     let r = bundled_demo(&[], "demo-tiny-glass.safetensors");
@@ -147,6 +146,7 @@ fn default_demo_registers_a_held_out_synthetic_walk() {
     );
     assert!(r["registered"].as_bool().unwrap(), "{r}");
     assert!(r["rmse_m"].as_f64().unwrap() < 0.1, "{r}");
+    assert!(r["rte_m"].as_f64().unwrap() < 0.1, "{r}");
     let count = |key: &str| r[key].as_u64().unwrap();
     assert!(
         2 * count("held_out_registered") >= count("held_out_pairs"),
