@@ -52,20 +52,17 @@ if [ "$tour_epoch" != 0 ]; then
         ev "$run" proto-new-rooms all "$tour_epoch"
     done
 fi
-tour_c_epoch="${TOUR_C_EPOCH:-$(last_epoch t-tour-glass-c)}"
-if [ "$tour_c_epoch" != 0 ]; then
-    out="$WORK/eval-tour-c-$tour_c_epoch"
+# A continued shared-tour run at EPOCH (0: not run): held-out walk 3 and the rooms never seen,
+# reports to WORK/eval-tour-TAG-EPOCH/.
+tour_run() { # RUN TAG EPOCH
+    [ "$3" != 0 ] || return 0
+    out="$WORK/eval-tour-$2-$3"
     mkdir -p "$out"
-    ev t-tour-glass-c proto-tour test "$tour_c_epoch"
-    ev t-tour-glass-c proto-new-rooms all "$tour_c_epoch"
-fi
-ft_epoch="${FT_EPOCH:-$(last_epoch t-tour-glass-ft)}"
-if [ "$ft_epoch" != 0 ]; then
-    out="$WORK/eval-tour-ft-$ft_epoch"
-    mkdir -p "$out"
-    ev t-tour-glass-ft proto-tour test "$ft_epoch"
-    ev t-tour-glass-ft proto-new-rooms all "$ft_epoch"
-fi
+    ev "$1" proto-tour test "$3"
+    ev "$1" proto-new-rooms all "$3"
+}
+tour_run t-tour-glass-c c "${TOUR_C_EPOCH:-$(last_epoch t-tour-glass-c)}"
+tour_run t-tour-glass-ft ft "${FT_EPOCH:-$(last_epoch t-tour-glass-ft)}"
 rk_c_epoch="${RK_C_EPOCH:-$(last_epoch t-rk-glass-c)}"
 if [ "$rk_c_epoch" != 0 ]; then
     out="$WORK/eval-rk-c-$rk_c_epoch"

@@ -85,3 +85,11 @@ fn bench_model_times_glass_beside_its_baseline_with_dinov2_weights() {
     assert_eq!(refused.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&refused.stderr).contains("no DINOv2 branch"));
 }
+
+#[test]
+fn bench_train_rejects_zero_rounds() {
+    let out = glass(&["bench", "train", "--rounds", "0", "--no-anchor"]);
+    assert_eq!(out.status.code(), Some(2));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("--rounds"), "{stderr}");
+}

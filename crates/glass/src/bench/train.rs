@@ -475,3 +475,23 @@ pub fn run(args: &TrainBenchArgs) -> Result<()> {
     }
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Numbers become their median over the rounds; other values stay the first round's.
+    #[test]
+    fn median_object_takes_the_median_of_each_number() {
+        let rounds = [
+            serde_json::json!({"train_step": 30.0, "c_loss": 1.5, "device": "cpu"}),
+            serde_json::json!({"train_step": 10.0, "c_loss": 1.5, "device": "other"}),
+            serde_json::json!({"train_step": 20.0, "c_loss": 1.5, "device": "other"}),
+        ];
+        let m = median_object(&rounds).unwrap();
+        assert_eq!(m["train_step"].as_f64(), Some(20.0));
+        assert_eq!(m["c_loss"].as_f64(), Some(1.5));
+        assert_eq!(m["device"], "cpu");
+        assert!(median_object(&[]).is_none());
+    }
+}
