@@ -18,8 +18,13 @@
 #   WORK/t-tour-glass-ft (only when named in RUNS; EPOCHS=8) a low-lr fine-tune of the synthetic
 #                        model bundled by commit 7ce2415 (t-tour-glass-c epoch 16): --init, lr
 #                        1.2e-4 decayed x0.8 per epoch, seed 7401
+#   WORK/t-tour-glass-tight (only when named in RUNS) the model bundled by commit 0e2dd1c
+#                        (t-tour-glass-ft epoch 4) fine-tuned with tighter fine-loss radii
+#                        (configs/demo-tiny-glass-tight.toml): --init, lr 1.2e-4 x0.8, seed 7402
+#   WORK/t-tour-glass-plain (only when named in RUNS) the same start, lr and seed with the demo
+#                        config's radii: the plain recipe on the same steps
 # lr 1e-3 (x0.95 per epoch), validation on 40 pairs of the held-out walk / frames 600-699.
-#   bash scripts/protocol-train.sh [WORK_DIR] [EPOCHS]    (default runs/, 60 epochs; reruns resume)
+#   bash scripts/protocol-train.sh [WORK_DIR] [EPOCHS]    (default runs/, 60 epochs or $EPOCHS; reruns resume)
 #   RUNS="t-tour-glass t-tour-matr" bash scripts/protocol-train.sh    (only those runs)
 #   GLASS_DEVICE=cuda bash scripts/protocol-train.sh       (on a GPU)
 set -euo pipefail
@@ -28,7 +33,7 @@ cd "$ROOT"
 source scripts/env.sh
 glass_need_release_binary
 WORK="${1:-runs}"
-EPOCHS="${2:-60}"
+EPOCHS="${2:-${EPOCHS:-60}}"
 RUNS="${RUNS:-t-synth-glass t-synth-matr t-rk-glass t-tour-glass t-tour-matr}"
 train() { # RUN CONFIG DATA [ARGS...]; LR (default 1e-3) and INIT (weights of a fresh run)
     local run="$1" config="$2" data="$3" start=()
@@ -70,4 +75,13 @@ tour21="$WORK/t-tour-glass-c-epoch-016.safetensors"
 from_git t-tour-glass-ft 7ce2415 crates/glass/assets/demo-tiny-glass.safetensors "$tour21"
 LR=1.2e-4 INIT="$tour21" train t-tour-glass-ft demo-tiny-glass proto-tour-q5 --epoch-pairs 1500 \
     --lr-decay 0.8 --seed 7401 &
+# The synthetic model as commit 0e2dd1c bundled it (t-tour-glass-ft epoch 4).
+tour25="$WORK/t-tour-glass-ft-epoch-004.safetensors"
+for run in t-tour-glass-tight t-tour-glass-plain; do
+    from_git "$run" 0e2dd1c crates/glass/assets/demo-tiny-glass.safetensors "$tour25"
+done
+LR=1.2e-4 INIT="$tour25" train t-tour-glass-tight demo-tiny-glass-tight proto-tour-q5 \
+    --epoch-pairs 1500 --lr-decay 0.8 --seed 7402 &
+LR=1.2e-4 INIT="$tour25" train t-tour-glass-plain demo-tiny-glass proto-tour-q5 \
+    --epoch-pairs 1500 --lr-decay 0.8 --seed 7402 &
 wait

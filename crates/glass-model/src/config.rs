@@ -343,6 +343,29 @@ pub struct MatchingConfig {
     pub coarse: CoarseMatchingConfig,
     /// Pixel-point matching inside matched patches.
     pub fine: FineMatchingConfig,
+    /// Pose-guided re-matching after PnP-RANSAC (absent = off, as in 2D3D-MATR and GLASS).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub guided: Option<GuidedMatchingConfig>,
+}
+
+/// `matching.guided`: not in 2D3D-MATR or GLASS. Fine matching pairs a pixel only with the
+/// points of the patch its image patch was matched to, so a wrong patch pair (a fifth of them
+/// in the demo model) gives matches pulled towards the wrong patch, all displaced the same
+/// way, which PnP-RANSAC's 8 px cannot reject. After the first pose, every fragment point is
+/// projected with it and paired with the most similar pixel (fine features) within
+/// `radius_px` of its projection, across patch borders; PnP-RANSAC then runs on those pairs,
+/// `rounds` times. Points whose best pixel another point holds more similarly, or whose
+/// rescaled cosine is at most `score_threshold`, are dropped.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct GuidedMatchingConfig {
+    /// Re-matching and PnP-RANSAC rounds after the first pose (at least 1).
+    pub rounds: usize,
+    /// Half-width of the square window of candidate pixels around a projection, in pixels of
+    /// the network image (at least 1).
+    pub radius_px: i64,
+    /// Keep pairs with rescaled cosine (1 + cos) / 2 > this, in [0, 1).
+    pub score_threshold: f64,
 }
 
 /// `matching.coarse` (the reference's `model.coarse_matching`).
@@ -579,6 +602,7 @@ impl MatrConfig {
                     score_threshold: 0.75,
                     mutual: true,
                 },
+                guided: None,
             },
             loss: LossConfig {
                 coarse: CoarseLossConfig {
@@ -865,6 +889,20 @@ impl MatrConfig {
         positive("matching.coarse.topk", c.topk)?;
         positive("matching.coarse.num_correspondences", c.num_correspondences)?;
         positive("matching.fine.topk", self.matching.fine.topk)?;
+        if let Some(g) = &self.matching.guided {
+            positive(
+                "matching.guided.rounds",
+                i64::try_from(g.rounds).unwrap_or(i64::MAX),
+            )?;
+            positive("matching.guided.radius_px", g.radius_px)?;
+            if !(0.0..1.0).contains(&g.score_threshold) {
+                return Err(config_err(
+                    "matching.guided.score_threshold",
+                    g.score_threshold,
+                    "must be in [0, 1)",
+                ));
+            }
+        }
         if self.loss.fine.max_correspondences == 0 {
             return Err(config_err(
                 "loss.fine.max_correspondences",
@@ -1065,6 +1103,40 @@ mod tests {
             config.validate().unwrap();
             let text = config.to_toml_string();
             assert_eq!(MatrConfig::from_toml_str(&text).unwrap(), config, "{name}");
+        }
+    }
+
+    #[test]
+    fn guided_matching_is_absent_unless_set_validates_and_round_trips() {
+        let text = MatrConfig::tiny().to_toml_string();
+        assert!(!text.contains("guided"), "absent when off");
+        let mut config = MatrConfig::tiny();
+        config.matching.guided = Some(GuidedMatchingConfig {
+            rounds: 2,
+            radius_px: 4,
+            score_threshold: 0.75,
+        });
+        config.validate().unwrap();
+        let text = config.to_toml_string();
+        assert!(text.contains("[matching.guided]"), "{text}");
+        assert_eq!(MatrConfig::from_toml_str(&text).unwrap(), config);
+        for (from, to, field) in [
+            ("rounds = 2", "rounds = 0", "matching.guided.rounds"),
+            (
+                "radius_px = 4",
+                "radius_px = 0",
+                "matching.guided.radius_px",
+            ),
+            (
+                "score_threshold = 0.75\n\n[loss",
+                "score_threshold = 1.0\n\n[loss",
+                "matching.guided.score_threshold",
+            ),
+        ] {
+            let bad = text.replacen(from, to, 1);
+            assert_ne!(bad, text, "{from}");
+            let msg = MatrConfig::from_toml_str(&bad).unwrap_err().to_string();
+            assert!(msg.contains(field), "{msg}");
         }
     }
 

@@ -329,6 +329,12 @@ impl Matr {
         self.config.matching = matching;
     }
 
+    /// Replaces the training losses' settings (no weight depends on them either): a fine-tune
+    /// with other loss radii or margins starts from weights trained with the old ones.
+    pub fn set_loss(&mut self, loss: crate::config::LossConfig) {
+        self.config.loss = loss;
+    }
+
     /// The weights.
     pub fn var_store(&self) -> &VarStore {
         &self.vs

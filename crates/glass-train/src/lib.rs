@@ -3,6 +3,7 @@
 //!
 //! - [`pipeline`]: the network input of an image and a cloud, registration of a pair (network
 //!   matches -> PnP-RANSAC -> `cloud_to_camera`) and the paper's metrics of a pair;
+//! - [`guided`]: pose-guided re-matching after the first PnP-RANSAC (`matching.guided`);
 //! - [`sample`]: a benchmark pair as a training sample (input, ground truth, augmentation);
 //! - [`schedule`]: the pair order, sample seeds and learning rate of every epoch;
 //! - [`prefetch`]: samples built by a worker thread ahead of the step;
@@ -13,6 +14,7 @@
 //! One optimisation step is `glass_model::step::gradients` and `glass_model::optim::Adam`.
 
 pub mod error;
+pub mod guided;
 pub mod log;
 pub mod overfit;
 pub mod pipeline;

@@ -14,7 +14,7 @@ use glass_geometry::pyramid::{GraphPyramid, PyramidConfig};
 use glass_geometry::{DepthMap, Intrinsics, Pixel, Se3};
 use glass_model::image_backbone::image_tensor;
 use glass_model::loss::CoarseGroundTruth;
-use glass_model::model::{MatrInput, MatrMatches};
+use glass_model::model::{MatrFeatures, MatrInput, MatrMatches};
 use glass_model::point_backbone::{
     coarse_node_normals, kpconv_memory_estimate_bytes, PointPyramid,
 };
@@ -25,6 +25,7 @@ use image::RgbImage;
 use tch::{Device, Kind, Tensor};
 
 use crate::error::{bad, Result, TrainError};
+use crate::guided::guided_correspondences;
 use crate::sample::Sample;
 
 /// The config's calibrated neighbour limits of the 4 pyramid stages (bad input without them).
@@ -261,14 +262,17 @@ pub fn register(
     pnp: &PnpRansacOptions,
 ) -> Result<Registration> {
     let start = Instant::now();
-    let (_, matches) = model.forward(input)?;
-    register_matches(model, input, &matches, intrinsics, pnp, start)
+    let (features, matches) = model.forward(input)?;
+    register_matches(model, input, &features, &matches, intrinsics, pnp, start)
 }
 
-/// PnP-RANSAC on the matches of a forward that began at `forward_start`.
+/// PnP-RANSAC on the matches of a forward that began at `forward_start`; with
+/// `matching.guided`, then its rounds of re-matching under the last pose and PnP-RANSAC (a
+/// round that finds no pose keeps the previous one).
 pub fn register_matches(
     model: &Matr,
     input: &MatrInput,
+    features: &MatrFeatures,
     matches: &MatrMatches,
     intrinsics: &Intrinsics,
     pnp: &PnpRansacOptions,
@@ -285,13 +289,38 @@ pub fn register_matches(
         .collect();
     let network_s = forward_start.elapsed().as_secs_f64();
     let start = Instant::now();
-    let pose = solve_pnp_ransac(
+    let mut pose = solve_pnp_ransac(
         &correspondences.points_m,
         &correspondences.pixels,
         intrinsics,
         pnp,
     )
     .map_err(|e| e.to_string());
+    let mut correspondences = correspondences;
+    if let (Some(guided), Ok(_)) = (&model.config().matching.guided, &pose) {
+        let points: Vec<f32> = to_cpu_vec(&input.pyramid.points[0], Kind::Float)?;
+        let points: Vec<[f32; 3]> = points.chunks_exact(3).map(|p| [p[0], p[1], p[2]]).collect();
+        let p = &model.config().model.patches;
+        for _ in 0..guided.rounds {
+            let Ok(last) = &pose else { break };
+            let again = guided_correspondences(
+                &points,
+                &features.pcd_feats_f,
+                &features.img_feats_f,
+                (p.image_height, p.image_width),
+                intrinsics,
+                &last.cloud_to_camera,
+                guided,
+            )?;
+            match solve_pnp_ransac(&again.points_m, &again.pixels, intrinsics, pnp) {
+                Ok(found) => {
+                    pose = Ok(found);
+                    correspondences = again;
+                }
+                Err(_) => break,
+            }
+        }
+    }
     Ok(Registration {
         correspondences,
         patch_pairs,
@@ -412,6 +441,7 @@ pub fn evaluate_sample(
         let registration = register_matches(
             model,
             &sample.input,
+            &features,
             &matches,
             &sample.intrinsics,
             pnp,

@@ -466,18 +466,21 @@ fn start(o: &TrainOptions, config: &MatrConfig, in_use: bool) -> Result<Start> {
     Ok(Start { rows, ..start })
 }
 
-/// The model of `--init`, whose embedded config must be the run's (weights of another
-/// architecture would not fit, or would fit and mean something else).
+/// The model of `--init`, whose embedded `model` section must be the run's (weights of another
+/// architecture would not fit, or would fit and mean something else); its matching and loss
+/// settings become the run's, since no weight depends on them.
 fn load_init(config: &MatrConfig, path: &Path, device: Device) -> Result<Matr> {
-    let model = checkpoint::load(path, device)?;
-    if model.config().to_toml_string() != config.to_toml_string() {
+    let mut model = checkpoint::load(path, device)?;
+    if model.config().model != config.model {
         return Err(bad(format!(
-            "--init {}: made with another config than the run's (its config is embedded: \
-             `glass info --weights {}` shows it)",
+            "--init {}: made with another model section than the run's config (its config is \
+             embedded: `glass info --weights {}` shows it)",
             path.display(),
             path.display()
         )));
     }
+    model.set_matching(config.matching.clone());
+    model.set_loss(config.loss.clone());
     Ok(model)
 }
 

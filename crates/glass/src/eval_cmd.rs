@@ -12,6 +12,7 @@ use glass_data::io::{write_atomic, write_png_rgb};
 use glass_data::matr::{MatrBenchmark, MatrPair};
 use glass_geometry::metrics::{EvaluationReport, FixedPoseBaseline, PairMetrics};
 use glass_geometry::pnp::PnpRansacOptions;
+use glass_model::config::{GuidedMatchingConfig, MatchingConfig};
 use glass_model::{checkpoint, Matr};
 use indicatif::{ProgressBar, ProgressStyle};
 
@@ -40,6 +41,10 @@ pub struct EvalArgs {
     /// Write the per-scene table as CSV here (atomically).
     #[arg(long)]
     pub csv: Option<PathBuf>,
+    /// Write one CSV row per pair here (atomically): image, fragment, overlap, IR, matches,
+    /// PnP inliers, registered, RMSE / RRE / RTE: which pairs fail and by how much.
+    #[arg(long)]
+    pub pairs_csv: Option<PathBuf>,
     /// Write every pair's correspondences (u, v, x, y, z, score, inlier) as CSV into this folder,
     /// with a match picture per pair (lines green within 30 px of the true projection, red
     /// otherwise).
@@ -70,6 +75,19 @@ pub struct EvalArgs {
     /// give PnP-RANSAC more correspondences.
     #[arg(long)]
     pub coarse_correspondences: Option<i64>,
+    /// Rounds of pose-guided re-matching after PnP-RANSAC (`matching.guided`: every point
+    /// paired with its most similar pixel near its projection under the last pose, then
+    /// PnP-RANSAC again); 0 turns it off [default: the weights' config].
+    #[arg(long)]
+    pub guided_rounds: Option<usize>,
+    /// Window half-width of the guided re-matching, pixels of the network image [default: the
+    /// weights' config, else 4].
+    #[arg(long)]
+    pub guided_radius_px: Option<i64>,
+    /// Keep guided pairs with rescaled cosine (1 + cos) / 2 above this [default: the weights'
+    /// config, else 0.75].
+    #[arg(long)]
+    pub guided_score_threshold: Option<f64>,
     /// Also run the ground-truth pixel-point pairs through the same PnP-RANSAC and metrics
     /// (the ceiling of the pose stage on this data: tells a matching failure from a pose
     /// failure), printed beside the model's scores and in the JSON as `oracle`.
@@ -82,6 +100,8 @@ pub struct EvalArgs {
 pub struct Evaluation {
     pub report: EvaluationReport,
     pub pairs: Vec<PairMetrics>,
+    /// Per pair, in the order of `pairs`: what it was and what the matcher gave PnP.
+    pub pair_rows: Vec<PairRow>,
     /// The identity pose's scores on the same pairs.
     pub identity: FixedPoseBaseline,
     /// With `--oracle`: the ground-truth pixel-point pairs through the same PnP-RANSAC.
@@ -90,6 +110,43 @@ pub struct Evaluation {
     /// Mean seconds per pair in the network and in PnP-RANSAC.
     pub network_s: f64,
     pub pnp_s: f64,
+}
+
+/// One evaluated pair's inputs and matcher output, beside its [`PairMetrics`].
+#[derive(Debug, Clone)]
+pub struct PairRow {
+    pub image_file: String,
+    pub cloud_file: String,
+    pub overlap: f64,
+    /// Pixel-point matches the network gave PnP-RANSAC.
+    pub correspondences: usize,
+    /// PnP-RANSAC inliers (0 without a pose).
+    pub pnp_inliers: usize,
+}
+
+/// `--pairs-csv`: one row per pair; the error columns are empty where no pose was estimated.
+fn pairs_csv(eval: &Evaluation) -> String {
+    let mut out = String::from(
+        "scene,image_file,cloud_file,overlap,inlier_ratio,correspondences,pnp_inliers,\
+         registered,rmse_m,rre_deg,rte_m\n",
+    );
+    for (row, m) in eval.pair_rows.iter().zip(&eval.pairs) {
+        let errors = m.registration.map_or(",,".to_string(), |r| {
+            format!("{:.5},{:.4},{:.5}", r.rmse_m, r.rre_deg, r.rte_m)
+        });
+        out.push_str(&format!(
+            "{},{},{},{:.4},{:.5},{},{},{},{errors}\n",
+            m.scene,
+            row.image_file,
+            row.cloud_file,
+            row.overlap,
+            m.inlier_ratio,
+            row.correspondences,
+            row.pnp_inliers,
+            u8::from(m.registered()),
+        ));
+    }
+    out
 }
 
 fn correspondences_csv(r: &Registration) -> String {
@@ -177,6 +234,7 @@ pub fn evaluate(model: &Matr, bench: &MatrBenchmark, o: &EvalOptions<'_>) -> Res
         ..SampleOptions::default()
     };
     let mut metrics = Vec::with_capacity(pairs.len());
+    let mut pair_rows = Vec::with_capacity(pairs.len());
     let mut identity_errors = Vec::with_capacity(pairs.len());
     let mut oracle_pairs = Vec::new();
     let (mut network_s, mut pnp_s) = (0.0, 0.0);
@@ -188,6 +246,13 @@ pub fn evaluate(model: &Matr, bench: &MatrBenchmark, o: &EvalOptions<'_>) -> Res
             identity,
             ..
         } = evaluate_sample(model, &sample, &pair.scene_name, pnp, None)?;
+        pair_rows.push(PairRow {
+            image_file: pair.image_file.clone(),
+            cloud_file: pair.cloud_file.clone(),
+            overlap: pair.overlap,
+            correspondences: registration.correspondences.pixels.len(),
+            pnp_inliers: registration.pose.as_ref().map_or(0, |p| p.inlier_count),
+        });
         network_s += registration.network_s;
         pnp_s += registration.pnp_s;
         identity_errors.push(identity);
@@ -225,6 +290,7 @@ pub fn evaluate(model: &Matr, bench: &MatrBenchmark, o: &EvalOptions<'_>) -> Res
         network_s: network_s / metrics.len() as f64,
         pnp_s: pnp_s / metrics.len() as f64,
         pairs: metrics,
+        pair_rows,
         seconds: start.elapsed().as_secs_f64(),
     })
 }
@@ -241,6 +307,45 @@ fn report_json(eval: &Evaluation) -> String {
     serde_json::to_string_pretty(&json).expect("a JSON value")
 }
 
+/// The weights' matching settings with the `--guided-*` flags applied, or `None` without them.
+fn guided_override(
+    mut matching: MatchingConfig,
+    args: &EvalArgs,
+) -> Result<Option<MatchingConfig>> {
+    if args.guided_rounds.is_none()
+        && args.guided_radius_px.is_none()
+        && args.guided_score_threshold.is_none()
+    {
+        return Ok(None);
+    }
+    let base = matching.guided.clone().unwrap_or(GuidedMatchingConfig {
+        rounds: 1,
+        radius_px: 4,
+        score_threshold: 0.75,
+    });
+    let guided = GuidedMatchingConfig {
+        rounds: args.guided_rounds.unwrap_or(base.rounds),
+        radius_px: args.guided_radius_px.unwrap_or(base.radius_px),
+        score_threshold: args.guided_score_threshold.unwrap_or(base.score_threshold),
+    };
+    if guided.radius_px < 1 {
+        return Err(BadInput(format!(
+            "--guided-radius-px {}: must be >= 1",
+            guided.radius_px
+        ))
+        .into());
+    }
+    if !(0.0..1.0).contains(&guided.score_threshold) {
+        return Err(BadInput(format!(
+            "--guided-score-threshold {}: must be in [0, 1)",
+            guided.score_threshold
+        ))
+        .into());
+    }
+    matching.guided = (guided.rounds > 0).then_some(guided);
+    Ok(Some(matching))
+}
+
 pub fn run(args: &EvalArgs) -> Result<()> {
     tch::set_num_threads(args.threads.max(1));
     let device = crate::parse_device(&args.device)?;
@@ -252,6 +357,9 @@ pub fn run(args: &EvalArgs) -> Result<()> {
         }
         let mut matching = model.config().matching.clone();
         matching.coarse.num_correspondences = n;
+        model.set_matching(matching);
+    }
+    if let Some(matching) = guided_override(model.config().matching.clone(), args)? {
         model.set_matching(matching);
     }
     let bench = MatrBenchmark::open(&args.data).map_err(|e| BadInput(e.to_string()))?;
@@ -311,6 +419,9 @@ pub fn run(args: &EvalArgs) -> Result<()> {
     }
     if let Some(path) = &args.csv {
         write_atomic(path, eval.report.to_csv().as_bytes())?;
+    }
+    if let Some(path) = &args.pairs_csv {
+        write_atomic(path, pairs_csv(&eval).as_bytes())?;
     }
     Ok(())
 }

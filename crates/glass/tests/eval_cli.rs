@@ -15,6 +15,7 @@ fn eval_prints_the_tables_and_writes_the_reports() {
     random_weights(&weights, "tiny-glass", 3);
     let json = dir.path().join("report.json");
     let csv = dir.path().join("report.csv");
+    let pairs_csv = dir.path().join("pairs.csv");
     let dump = dir.path().join("matches");
     let stdout = ok(&glass(&[
         "eval",
@@ -30,6 +31,8 @@ fn eval_prints_the_tables_and_writes_the_reports() {
         json.to_str().unwrap(),
         "--csv",
         csv.to_str().unwrap(),
+        "--pairs-csv",
+        pairs_csv.to_str().unwrap(),
         "--dump-correspondences",
         dump.to_str().unwrap(),
         "--oracle",
@@ -82,6 +85,26 @@ fn eval_prints_the_tables_and_writes_the_reports() {
     assert!(dump.join("pair_00001.png").is_file());
     let first = std::fs::read_to_string(dump.join("pair_00000.csv")).unwrap();
     assert!(first.starts_with("u,v,x_m,y_m,z_m,score,pnp_inlier"));
+    // One row per pair: its files as the split names them, and as many matches as its dump.
+    let rows = std::fs::read_to_string(&pairs_csv).unwrap();
+    let rows: Vec<Vec<&str>> = rows.lines().map(|l| l.split(',').collect()).collect();
+    assert_eq!(rows.len(), 3, "a header and 2 pairs: {rows:?}");
+    assert_eq!(rows[0][..3], ["scene", "image_file", "cloud_file"]);
+    assert_eq!(rows[0].len(), 11);
+    for (row, pair) in rows[1..].iter().zip(&truth) {
+        assert_eq!(row.len(), 11, "{row:?}");
+        assert_eq!(row[1], pair.image_file);
+        assert_eq!(row[2], pair.cloud_file);
+    }
+    let dumped = first.lines().count() - 1;
+    assert_eq!(
+        rows[1][5].parse::<usize>().unwrap(),
+        dumped,
+        "{:?}",
+        rows[1]
+    );
+    let inliers: usize = rows[1][6].parse().unwrap();
+    assert!(inliers <= dumped, "{:?}", rows[1]);
 
     // Several splits at once: `all` is train, val and test in that order.
     let all = ok(&glass(&[
@@ -135,6 +158,40 @@ fn eval_prints_the_tables_and_writes_the_reports() {
     let zero = eval_with(&["--coarse-correspondences", "0"]);
     assert_eq!(zero.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&zero.stderr).contains("--coarse-correspondences 0"));
+
+    // Pose-guided re-matching runs (its pairing: the unit test in glass-train's guided.rs);
+    // bad settings are bad input.
+    let guided_csv = dir.path().join("guided.csv");
+    ok(&eval_with(&[
+        "--split",
+        "test",
+        "--max-pairs",
+        "2",
+        "--guided-rounds",
+        "2",
+        "--guided-score-threshold",
+        "0.5",
+        "--pairs-csv",
+        guided_csv.to_str().unwrap(),
+    ]));
+    assert_eq!(
+        std::fs::read_to_string(&guided_csv)
+            .unwrap()
+            .lines()
+            .count(),
+        3
+    );
+    for (flag, value) in [
+        ("--guided-radius-px", "0"),
+        ("--guided-score-threshold", "1.5"),
+    ] {
+        let bad = eval_with(&["--max-pairs", "1", flag, value]);
+        assert_eq!(bad.status.code(), Some(2), "{flag} {value}");
+        assert!(
+            String::from_utf8_lossy(&bad.stderr).contains(flag),
+            "{flag}"
+        );
+    }
 
     // The modality figure of the first test pair.
     let picture = dir.path().join("features.png");

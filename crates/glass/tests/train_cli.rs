@@ -283,6 +283,29 @@ fn train_resume_gives_the_losses_and_weights_of_a_straight_run() {
     train(&from_init, "1", &["--init", epoch1_s, "--keep-epochs"]);
     assert_same_tensors(&from_init.join("epoch-000.safetensors"), &epoch1);
     assert_eq!(log_rows(&from_init).len(), 1);
+    // Another loss section (tighter fine radii) is a fine-tune of the same weights: accepted,
+    // and the run's checkpoints carry the new loss.
+    let mut tight = model.config().clone();
+    tight.loss.fine.positive_radius_3d /= 2.0;
+    let tight_toml = dir.path().join("tight.toml");
+    std::fs::write(&tight_toml, tight.to_toml_string()).unwrap();
+    let tight_run = dir.path().join("tight-init");
+    train(
+        &tight_run,
+        "1",
+        &[
+            "--init",
+            epoch1_s,
+            "--config",
+            tight_toml.to_str().unwrap(),
+            "--keep-epochs",
+        ],
+    );
+    assert_same_tensors(&tight_run.join("epoch-000.safetensors"), &epoch1);
+    let tuned =
+        glass_model::checkpoint::load(&tight_run.join("last.safetensors"), tch::Device::Cpu)
+            .unwrap();
+    assert_eq!(tuned.config().loss, tight.loss);
     let other = dir.path().join("other");
     let common = [
         "train",
@@ -295,7 +318,7 @@ fn train_resume_gives_the_losses_and_weights_of_a_straight_run() {
     ];
     let mut another_config = common.to_vec();
     another_config.extend(["--out", other.to_str().unwrap(), "--config", "tiny"]);
-    assert_bad_input(&another_config, "another config");
+    assert_bad_input(&another_config, "another model section");
     let mut with_resume = common.to_vec();
     with_resume.extend(["--out", from_init.to_str().unwrap(), "--resume"]);
     assert_bad_input(&with_resume, "--init and --resume");

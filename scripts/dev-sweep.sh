@@ -1,0 +1,34 @@
+#!/usr/bin/env bash
+# Inference settings of the synthetic model, chosen on a development split that the reported
+# test numbers never use: 200 queries of the held-out walk whose images are not test images
+# (scripts/analysis/dev_split.py), scored with `glass eval` at each setting (PnP threshold,
+# coarse pairs, pose-guided re-matching). Data: scripts/protocol-data.sh.
+#   bash scripts/dev-sweep.sh [WEIGHTS] [WORK_DIR]    (default: the bundled synthetic model, runs/)
+# Writes WORK/dev-sweep/<setting>.{txt,json,csv} and prints one line per setting: IR, FMR, RR.
+set -euo pipefail
+ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+cd "$ROOT"
+source scripts/env.sh
+glass_need_release_binary
+WEIGHTS="${1:-crates/glass/assets/demo-tiny-glass.safetensors}"
+WORK="${2:-runs}"
+OUT="$WORK/dev-sweep"
+mkdir -p "$OUT"
+"$GLASS_TORCH_VENV/bin/python" scripts/analysis/dev_split.py "$WORK/proto-tour-q5" "$WORK/proto-tour" --pairs 200
+setting() { # NAME [EVAL ARGS...]
+    local name="$1"
+    shift
+    "$GLASS" eval --weights "$WEIGHTS" --data "$WORK/proto-tour-q5" --split dev --threads 1 \
+        --json "$OUT/$name.json" --pairs-csv "$OUT/$name.csv" "$@" > "$OUT/$name.txt" 2>&1
+    printf '%-16s IR / FMR / RR (%%): %s\n' "$name" \
+        "$(grep -E 'Inlier Ratio|Feature Matching|Registration Recall' "$OUT/$name.txt" |
+            awk -F'|' '{printf "%s ", $(NF-1)}')"
+}
+setting px8-c32
+for px in 4 6 12; do setting "px$px-c32" --pnp-threshold-px "$px"; done
+setting px8-c64 --coarse-correspondences 64
+setting g1-r4 --guided-rounds 1 --guided-radius-px 4
+setting g2-r2 --guided-rounds 2 --guided-radius-px 2
+setting g2-r4 --guided-rounds 2 --guided-radius-px 4
+setting g2-r6 --guided-rounds 2 --guided-radius-px 6
+setting g2-r4-s0.6 --guided-rounds 2 --guided-radius-px 4 --guided-score-threshold 0.6
