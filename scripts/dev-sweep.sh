@@ -2,7 +2,9 @@
 # Inference settings of the synthetic model, chosen on a development split that the reported
 # test numbers never use: 200 queries of the held-out walk whose images are not test images
 # (scripts/analysis/dev_split.py), scored with `glass eval` at each setting (PnP threshold,
-# coarse pairs, pose-guided re-matching). Data: scripts/protocol-data.sh.
+# coarse pairs, pose-guided re-matching), then how far the matches are from the truth
+# (scripts/analysis/match_errors.py). Data: scripts/protocol-data.sh. The README's numbers are
+# the previous bundle's: `git show 0e2dd1c:crates/glass/assets/demo-tiny-glass.safetensors > F`.
 #   bash scripts/dev-sweep.sh [WEIGHTS] [WORK_DIR]    (default: the bundled synthetic model, runs/)
 # Writes WORK/dev-sweep/<setting>.{txt,json,csv} and prints one line per setting: IR, FMR, RR.
 set -euo pipefail
@@ -32,3 +34,8 @@ setting g2-r2 --guided-rounds 2 --guided-radius-px 2
 setting g2-r4 --guided-rounds 2 --guided-radius-px 4
 setting g2-r6 --guided-rounds 2 --guided-radius-px 6
 setting g2-r4-s0.6 --guided-rounds 2 --guided-radius-px 4 --guided-score-threshold 0.6
+# How far the matches are from the truth (60 pairs' dumps) and how the unregistered pairs miss.
+"$GLASS" eval --weights "$WEIGHTS" --data "$WORK/proto-tour-q5" --split dev --threads 1 \
+    --max-pairs 60 --dump-correspondences "$OUT/dump" > "$OUT/dump.txt" 2>&1
+"$GLASS_TORCH_VENV/bin/python" scripts/analysis/match_errors.py "$WORK/proto-tour-q5" dev "$OUT/dump" \
+    --pairs-csv "$OUT/px8-c32.csv"

@@ -1,0 +1,68 @@
+"""How far the network's matches are from the truth, and how the unregistered pairs miss.
+
+For the first N pairs of SPLIT, reads the correspondences that
+`glass eval --split SPLIT --max-pairs N --dump-correspondences DUMP` wrote and prints the share
+within 1-12 px of the true projection of their point (pixels of the network image) and the
+median; with --pairs-csv (`glass eval --pairs-csv` of any run on the split), the RMSE of the
+pairs that did not register, in bands.
+
+    glass eval --weights W --data BENCH --split dev --max-pairs 60 --dump-correspondences DUMP
+    ~/.cache/glass/torch-2.13.0/bin/python scripts/analysis/match_errors.py BENCH dev DUMP \
+        [--width 128] [--pairs-csv PAIRS.csv]
+"""
+
+import argparse
+import csv
+import glob
+import os
+import pickle
+
+import numpy as np
+
+
+def network_intrinsics(bench, width):
+    """The intrinsics scaled from 640 as glass does: c' = (c + 0.5) s - 0.5."""
+    k = np.loadtxt(sorted(glob.glob(os.path.join(bench, "data", "*", "camera-intrinsics.txt")))[0])
+    s = width / 640.0
+    return k[0, 0] * s, k[1, 1] * s, (k[0, 2] + 0.5) * s - 0.5, (k[1, 2] + 0.5) * s - 0.5
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("bench")
+    ap.add_argument("split")
+    ap.add_argument("dump")
+    ap.add_argument("--width", type=int, default=128)
+    ap.add_argument("--pairs-csv")
+    args = ap.parse_args()
+    with open(os.path.join(args.bench, "metadata", f"{args.split}.pkl"), "rb") as f:
+        pairs = pickle.load(f)
+    fx, fy, cx, cy = network_intrinsics(args.bench, args.width)
+    errors = []
+    for i, pair in enumerate(pairs):
+        path = os.path.join(args.dump, f"pair_{i:05d}.csv")
+        if not os.path.exists(path):
+            break
+        rows = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+        if len(rows) == 0:
+            continue
+        t = pair["cloud_to_image"]
+        cam = rows[:, 2:5] @ t[:3, :3].T + t[:3, 3]
+        projected = cam[:, :2] / cam[:, 2:] * [fx, fy] + [cx, cy]
+        errors.append(np.linalg.norm(projected - rows[:, :2], axis=1))
+    e = np.concatenate(errors)
+    shares = ", ".join(f"{100 * (e < t).mean():.1f} % within {t} px" for t in (1, 2, 4, 8, 12))
+    print(f"{len(errors)} pairs, {len(e)} matches: median {np.median(e):.2f} px from the true projection; {shares}")
+    if args.pairs_csv:
+        with open(args.pairs_csv) as f:
+            rows = list(csv.DictReader(f))
+        failed = [float(r["rmse_m"]) if r["rmse_m"] else float("inf") for r in rows if r["registered"] == "0"]
+        bands = [(0.1, 0.2), (0.2, 0.5), (0.5, float("inf"))]
+        counts = ", ".join(f"{sum(a <= x < b for x in failed)} at {a}-{b} m" for a, b in bands)
+        share = [int(r["pnp_inliers"]) / max(int(r["correspondences"]), 1) for r in rows if r["registered"] == "0"]
+        print(f"{len(failed)} of {len(rows)} pairs not registered: RMSE {counts}; "
+              f"median share of their matches that are PnP inliers {100 * np.median(share):.1f} %")
+
+
+if __name__ == "__main__":
+    main()
