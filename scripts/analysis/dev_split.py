@@ -15,10 +15,7 @@ import os
 import pickle
 import random
 
-
-def load(bench, split):
-    with open(os.path.join(bench, "metadata", f"{split}.pkl"), "rb") as f:
-        return pickle.load(f)
+from bench_meta import split_pairs
 
 
 def main():
@@ -28,8 +25,8 @@ def main():
     ap.add_argument("--pairs", type=int, default=200)
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args()
-    test_images = {p["image_file"] for p in load(args.bench_test, "test")}
-    candidates = [p for p in load(args.bench_q5, "test") if p["image_file"] not in test_images]
+    test_images = {p["image_file"] for p in split_pairs(args.bench_test, "test")}
+    candidates = [p for p in split_pairs(args.bench_q5, "test") if p["image_file"] not in test_images]
     if len(candidates) < args.pairs:
         raise SystemExit(f"only {len(candidates)} pairs outside the test images, asked for {args.pairs}")
     chosen = sorted(random.Random(args.seed).sample(range(len(candidates)), args.pairs))

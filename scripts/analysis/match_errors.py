@@ -13,18 +13,11 @@ pairs that did not register, in bands.
 
 import argparse
 import csv
-import glob
 import os
-import pickle
 
 import numpy as np
 
-
-def network_intrinsics(bench, width):
-    """The intrinsics scaled from 640 as glass does: c' = (c + 0.5) s - 0.5."""
-    k = np.loadtxt(sorted(glob.glob(os.path.join(bench, "data", "*", "camera-intrinsics.txt")))[0])
-    s = width / 640.0
-    return k[0, 0] * s, k[1, 1] * s, (k[0, 2] + 0.5) * s - 0.5, (k[1, 2] + 0.5) * s - 0.5
+from bench_meta import network_intrinsics, split_pairs
 
 
 def main():
@@ -35,9 +28,9 @@ def main():
     ap.add_argument("--width", type=int, default=128)
     ap.add_argument("--pairs-csv")
     args = ap.parse_args()
-    with open(os.path.join(args.bench, "metadata", f"{args.split}.pkl"), "rb") as f:
-        pairs = pickle.load(f)
-    fx, fy, cx, cy = network_intrinsics(args.bench, args.width)
+    pairs = split_pairs(args.bench, args.split)
+    k = network_intrinsics(args.bench, args.width)
+    fx, fy, cx, cy = k[0, 0], k[1, 1], k[0, 2], k[1, 2]
     errors = []
     for i, pair in enumerate(pairs):
         path = os.path.join(args.dump, f"pair_{i:05d}.csv")

@@ -17,30 +17,19 @@ intrinsics are scaled from 640 as glass does: c' = (c + 0.5) s - 0.5).
 """
 
 import argparse
-import glob
 import os
-import pickle
 
 import cv2
 import numpy as np
 
+from bench_meta import network_intrinsics, split_pairs
+
 
 def pairs_of(bench):
-    pairs = []
-    for split in ("train", "val", "test"):
-        path = os.path.join(bench, "metadata", f"{split}.pkl")
-        if os.path.exists(path):
-            with open(path, "rb") as f:
-                pairs += pickle.load(f)
-    return pairs
-
-
-def network_intrinsics(bench, width):
-    k = np.loadtxt(sorted(glob.glob(os.path.join(bench, "data", "*", "camera-intrinsics.txt")))[0])
-    s = width / 640.0
-    return np.array(
-        [[k[0, 0] * s, 0, (k[0, 2] + 0.5) * s - 0.5], [0, k[1, 1] * s, (k[1, 2] + 0.5) * s - 0.5], [0, 0, 1]]
-    )
+    """Train, val and test in that order (`glass eval --split all`), those the benchmark has."""
+    splits = ("train", "val", "test")
+    return [p for split in splits if os.path.exists(os.path.join(bench, "metadata", f"{split}.pkl"))
+            for p in split_pairs(bench, split)]
 
 
 def rotation_error_deg(r_est, r_gt):

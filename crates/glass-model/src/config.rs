@@ -368,6 +368,36 @@ pub struct GuidedMatchingConfig {
     pub score_threshold: f64,
 }
 
+impl Default for GuidedMatchingConfig {
+    /// One round, a 9x9 window, fine matching's 0.75.
+    fn default() -> Self {
+        Self {
+            rounds: 1,
+            radius_px: 4,
+            score_threshold: 0.75,
+        }
+    }
+}
+
+impl GuidedMatchingConfig {
+    /// Checks the ranges (`MatrConfig::validate` calls it for `matching.guided`).
+    pub fn validate(&self) -> Result<()> {
+        positive(
+            "matching.guided.rounds",
+            i64::try_from(self.rounds).unwrap_or(i64::MAX),
+        )?;
+        positive("matching.guided.radius_px", self.radius_px)?;
+        if !(0.0..1.0).contains(&self.score_threshold) {
+            return Err(config_err(
+                "matching.guided.score_threshold",
+                self.score_threshold,
+                "must be in [0, 1)",
+            ));
+        }
+        Ok(())
+    }
+}
+
 /// `matching.coarse` (the reference's `model.coarse_matching`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -890,18 +920,7 @@ impl MatrConfig {
         positive("matching.coarse.num_correspondences", c.num_correspondences)?;
         positive("matching.fine.topk", self.matching.fine.topk)?;
         if let Some(g) = &self.matching.guided {
-            positive(
-                "matching.guided.rounds",
-                i64::try_from(g.rounds).unwrap_or(i64::MAX),
-            )?;
-            positive("matching.guided.radius_px", g.radius_px)?;
-            if !(0.0..1.0).contains(&g.score_threshold) {
-                return Err(config_err(
-                    "matching.guided.score_threshold",
-                    g.score_threshold,
-                    "must be in [0, 1)",
-                ));
-            }
+            g.validate()?;
         }
         if self.loss.fine.max_correspondences == 0 {
             return Err(config_err(

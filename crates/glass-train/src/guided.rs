@@ -57,7 +57,6 @@ fn candidate_windows(
 ///
 /// `points_m (N0, 3)` fragment frame, `pcd_feats (N0, C)` and `img_feats` rows `(H*W, C)`
 /// L2-normalised; `intrinsics` of the `height x width` network image.
-#[allow(clippy::too_many_arguments)]
 pub fn guided_correspondences(
     points_m: &[[f32; 3]],
     pcd_feats: &Tensor,

@@ -208,7 +208,8 @@ pub struct Registration {
     pub patch_pairs: Vec<(usize, usize)>,
     /// The pose, or why there is none (too few matches, no consensus).
     pub pose: std::result::Result<PnpSolution, String>,
-    /// Seconds in the network (forward) and in PnP-RANSAC.
+    /// Seconds in the network (forward) and in PnP-RANSAC (with `matching.guided`, its rounds
+    /// of re-matching too).
     pub network_s: f64,
     /// See `network_s`.
     pub pnp_s: f64,
@@ -279,7 +280,7 @@ pub fn register_matches(
     forward_start: Instant,
 ) -> Result<Registration> {
     let width = model.config().model.patches.image_width;
-    let correspondences = correspondences(matches, input, width)?;
+    let mut correspondences = correspondences(matches, input, width)?;
     let img: Vec<i64> = to_cpu_vec(&matches.coarse.img_nodes, Kind::Int64)?;
     let pcd: Vec<i64> = to_cpu_vec(&matches.coarse.pcd_nodes, Kind::Int64)?;
     let patch_pairs = img
@@ -296,7 +297,6 @@ pub fn register_matches(
         pnp,
     )
     .map_err(|e| e.to_string());
-    let mut correspondences = correspondences;
     if let (Some(guided), Ok(_)) = (&model.config().matching.guided, &pose) {
         let points: Vec<f32> = to_cpu_vec(&input.pyramid.points[0], Kind::Float)?;
         let points: Vec<[f32; 3]> = points.chunks_exact(3).map(|p| [p[0], p[1], p[2]]).collect();

@@ -80,12 +80,12 @@ pub struct EvalArgs {
     /// PnP-RANSAC again); 0 turns it off [default: the weights' config].
     #[arg(long)]
     pub guided_rounds: Option<usize>,
-    /// Window half-width of the guided re-matching, pixels of the network image [default: the
-    /// weights' config, else 4].
+    /// Window half-width of the guided re-matching, pixels of the network image, at least 1
+    /// [default: the weights' config, else 4].
     #[arg(long)]
     pub guided_radius_px: Option<i64>,
-    /// Keep guided pairs with rescaled cosine (1 + cos) / 2 above this [default: the weights'
-    /// config, else 0.75].
+    /// Keep guided pairs with rescaled cosine (1 + cos) / 2 above this, in [0, 1) [default: the
+    /// weights' config, else 0.75].
     #[arg(long)]
     pub guided_score_threshold: Option<f64>,
     /// Also run the ground-truth pixel-point pairs through the same PnP-RANSAC and metrics
@@ -318,31 +318,22 @@ fn guided_override(
     {
         return Ok(None);
     }
-    let base = matching.guided.clone().unwrap_or(GuidedMatchingConfig {
-        rounds: 1,
-        radius_px: 4,
-        score_threshold: 0.75,
-    });
+    let base = matching.guided.clone().unwrap_or_default();
     let guided = GuidedMatchingConfig {
         rounds: args.guided_rounds.unwrap_or(base.rounds),
         radius_px: args.guided_radius_px.unwrap_or(base.radius_px),
         score_threshold: args.guided_score_threshold.unwrap_or(base.score_threshold),
     };
-    if guided.radius_px < 1 {
-        return Err(BadInput(format!(
-            "--guided-radius-px {}: must be >= 1",
-            guided.radius_px
-        ))
-        .into());
+    if guided.rounds == 0 {
+        matching.guided = None;
+        return Ok(Some(matching));
     }
-    if !(0.0..1.0).contains(&guided.score_threshold) {
-        return Err(BadInput(format!(
-            "--guided-score-threshold {}: must be in [0, 1)",
-            guided.score_threshold
+    guided.validate().map_err(|e| {
+        BadInput(format!(
+            "--guided-radius-px / --guided-score-threshold: {e}"
         ))
-        .into());
-    }
-    matching.guided = (guided.rounds > 0).then_some(guided);
+    })?;
+    matching.guided = Some(guided);
     Ok(Some(matching))
 }
 

@@ -73,8 +73,9 @@ pub struct TrainArgs {
     /// Start this fresh run from the weights of a checkpoint (a `glass train` epoch, a bundled
     /// model, an imported one) with its config embedded, whose `model` section must equal
     /// --config's (the matching and loss sections may differ: a fine-tune with other loss
-    /// radii); the Adam moments start at zero and the schedule at --lr. To continue a run whose train state is
-    /// lost, give its next epoch's learning rate as --lr and another --seed (new pair orders).
+    /// radii); the Adam moments start at zero and the schedule at --lr. To continue a run
+    /// whose train state is lost, give its next epoch's learning rate as --lr and another
+    /// --seed (new pair orders).
     #[arg(long, value_name = "WEIGHTS")]
     pub init: Option<PathBuf>,
     /// Use only the first N pairs of each epoch's order (and of the val split), for quick runs.
