@@ -3,7 +3,8 @@
 # test numbers never use: 200 queries of the held-out walk whose images are not test images
 # (scripts/analysis/dev_split.py), scored with `glass eval` at each setting (PnP threshold,
 # coarse pairs, pose-guided re-matching), then how far the matches are from the truth
-# (scripts/analysis/match_errors.py). Data: scripts/protocol-data.sh. The README's numbers are
+# (scripts/analysis/match_errors.py) and how they are laid out within a pair: offset, zoom, what
+# they depend on (scripts/analysis/match_bias.py, transform_bench.py). Data: scripts/protocol-data.sh. The README's numbers are
 # the previous bundle's: `git show 0e2dd1c:crates/glass/assets/demo-tiny-glass.safetensors > F`.
 #   bash scripts/dev-sweep.sh [WEIGHTS] [WORK_DIR]    (default: the bundled synthetic model, runs/)
 # Writes WORK/dev-sweep/<setting>.{txt,json,csv} and prints one line per setting: IR, FMR, RR.
@@ -39,3 +40,27 @@ setting g2-r4-s0.6 --guided-rounds 2 --guided-radius-px 4 --guided-score-thresho
     --max-pairs 60 --dump-correspondences "$OUT/dump" > "$OUT/dump.txt" 2>&1
 "$GLASS_TORCH_VENV/bin/python" scripts/analysis/match_errors.py "$WORK/proto-tour-q5" dev "$OUT/dump" \
     --pairs-csv "$OUT/px8-c32.csv"
+# Offset and zoom of each pair's matches (PnP inliers), and whether the ground truth itself is
+# offset (the query depth against the truth's projection; Pillow reads the 16-bit PNGs).
+"$GLASS_TORCH_VENV/bin/python" -c "import PIL" 2>/dev/null ||
+    "$GLASS_TORCH_VENV/bin/pip" install --quiet --disable-pip-version-check pillow
+"$GLASS_TORCH_VENV/bin/python" scripts/analysis/match_bias.py "$WORK/proto-tour-q5" dev "$OUT/dump" \
+    --inliers --pairs-csv "$OUT/px8-c32.csv" --depth-check 10
+# The same pairs with every cloud translated by about half a voxel (the grid subsampling falls
+# elsewhere): do the offsets move?
+rm -rf "$OUT/shifted"
+"$GLASS_TORCH_VENV/bin/python" scripts/analysis/transform_bench.py "$WORK/proto-tour-q5" dev "$OUT/shifted" \
+    --offset 0.025,0.0125,0.0375
+"$GLASS" eval --weights "$WEIGHTS" --data "$OUT/shifted" --split dev --threads 1 \
+    --max-pairs 60 --dump-correspondences "$OUT/shifted-dump" > "$OUT/shifted-dump.txt" 2>&1
+"$GLASS_TORCH_VENV/bin/python" scripts/analysis/match_bias.py "$WORK/proto-tour-q5" dev "$OUT/dump" \
+    --inliers --compare "$OUT/shifted" "$OUT/shifted-dump"
+# A second pass: every cloud moved into the camera frame of its first pose, matched again.
+rm -rf "$OUT/second-pass"
+"$GLASS_TORCH_VENV/bin/python" scripts/analysis/transform_bench.py "$WORK/proto-tour-q5" dev "$OUT/second-pass" \
+    --pose-csv "$OUT/px8-c32.csv"
+"$GLASS" eval --weights "$WEIGHTS" --data "$OUT/second-pass" --split dev --threads 1 \
+    --json "$OUT/second-pass.json" > "$OUT/second-pass.txt" 2>&1
+printf '%-16s IR / FMR / RR (%%): %s\n' second-pass \
+    "$(grep -E 'Inlier Ratio|Feature Matching|Registration Recall' "$OUT/second-pass.txt" |
+        awk -F'|' '{printf "%s ", $(NF-1)}')"

@@ -1,5 +1,6 @@
 """What the analysis scripts read from a prepared benchmark (`glass prepare` output): a split's
-pairs (metadata/<split>.pkl; unpickling needs numpy) and the network image's intrinsics."""
+pairs (metadata/<split>.pkl; unpickling needs numpy) and the network image's intrinsics; and
+from `glass eval --dump-correspondences`: a pair's matches and where the truth projects them."""
 
 import glob
 import os
@@ -22,3 +23,23 @@ def network_intrinsics(bench, width):
     return np.array(
         [[k[0, 0] * s, 0, (k[0, 2] + 0.5) * s - 0.5], [0, k[1, 1] * s, (k[1, 2] + 0.5) * s - 0.5], [0, 0, 1]]
     )
+
+
+def read_dump(dump, index):
+    """Pair `index`'s dumped matches, `(M, 7)` u, v, x_m, y_m, z_m, score, pnp_inlier (the
+    inlier column NaN without a pose), or None when the dump has no such pair."""
+    path = os.path.join(dump, f"pair_{index:05d}.csv")
+    if not os.path.exists(path):
+        return None
+    return np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+
+
+def true_projection(k, cloud_to_image, points):
+    """`(M, 2)` pixels (u, v) of cloud `points (M, 3)` under the true pose, intrinsics `k`."""
+    cam = points @ cloud_to_image[:3, :3].T + cloud_to_image[:3, 3]
+    return project(k, cam)
+
+
+def project(k, cam):
+    """`(M, 2)` pixels (u, v) of camera-frame points `cam (M, 3)`."""
+    return cam[:, :2] / cam[:, 2:] * [k[0, 0], k[1, 1]] + [k[0, 2], k[1, 2]]

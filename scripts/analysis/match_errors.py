@@ -13,11 +13,10 @@ pairs that did not register, in bands.
 
 import argparse
 import csv
-import os
 
 import numpy as np
 
-from bench_meta import network_intrinsics, split_pairs
+from bench_meta import network_intrinsics, read_dump, split_pairs, true_projection
 
 
 def main():
@@ -30,18 +29,14 @@ def main():
     args = ap.parse_args()
     pairs = split_pairs(args.bench, args.split)
     k = network_intrinsics(args.bench, args.width)
-    fx, fy, cx, cy = k[0, 0], k[1, 1], k[0, 2], k[1, 2]
     errors = []
     for i, pair in enumerate(pairs):
-        path = os.path.join(args.dump, f"pair_{i:05d}.csv")
-        if not os.path.exists(path):
+        rows = read_dump(args.dump, i)
+        if rows is None:
             break
-        rows = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
         if len(rows) == 0:
             continue
-        t = pair["cloud_to_image"]
-        cam = rows[:, 2:5] @ t[:3, :3].T + t[:3, 3]
-        projected = cam[:, :2] / cam[:, 2:] * [fx, fy] + [cx, cy]
+        projected = true_projection(k, pair["cloud_to_image"], rows[:, 2:5])
         errors.append(np.linalg.norm(projected - rows[:, :2], axis=1))
     e = np.concatenate(errors)
     shares = ", ".join(f"{100 * (e < t).mean():.1f} % within {t} px" for t in (1, 2, 4, 8, 12))

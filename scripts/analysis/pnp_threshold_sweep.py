@@ -22,7 +22,7 @@ import os
 import cv2
 import numpy as np
 
-from bench_meta import network_intrinsics, split_pairs
+from bench_meta import network_intrinsics, read_dump, split_pairs, true_projection
 
 
 def pairs_of(bench):
@@ -48,13 +48,12 @@ def main():
     errors = {t: [] for t in thresholds}
     near = []
     for i, pair in enumerate(pairs_of(args.bench)):
-        rows = np.loadtxt(os.path.join(args.dump, f"pair_{i:05d}.csv"), delimiter=",", skiprows=1, ndmin=2)
-        if len(rows) < 4:
+        rows = read_dump(args.dump, i)
+        if rows is None or len(rows) < 4:
             continue
         t_gt = pair["cloud_to_image"]
         pixels, points = rows[:, :2], rows[:, 2:5]
-        cam = points @ t_gt[:3, :3].T + t_gt[:3, 3]
-        projected = cam[:, :2] / cam[:, 2:] * [k[0, 0], k[1, 1]] + [k[0, 2], k[1, 2]]
+        projected = true_projection(k, t_gt, points)
         distance_px = np.linalg.norm(projected - pixels, axis=1)
         near.append(((distance_px < 2).mean(), (distance_px < 4).mean()))
         for t in thresholds:

@@ -12,6 +12,7 @@ use glass_data::io::{write_atomic, write_png_rgb};
 use glass_data::matr::{MatrBenchmark, MatrPair};
 use glass_geometry::metrics::{EvaluationReport, FixedPoseBaseline, PairMetrics};
 use glass_geometry::pnp::PnpRansacOptions;
+use glass_geometry::Se3;
 use glass_model::config::{GuidedMatchingConfig, MatchingConfig};
 use glass_model::{checkpoint, Matr};
 use indicatif::{ProgressBar, ProgressStyle};
@@ -42,7 +43,8 @@ pub struct EvalArgs {
     #[arg(long)]
     pub csv: Option<PathBuf>,
     /// Write one CSV row per pair here (atomically): image, fragment, overlap, IR, matches,
-    /// PnP inliers, registered, RMSE / RRE / RTE: which pairs fail and by how much.
+    /// PnP inliers, registered, RMSE / RRE / RTE, and the estimated cloud-to-camera pose (12
+    /// numbers: the 3x4 [R | t] row-major, metres): which pairs fail and by how much.
     #[arg(long)]
     pub pairs_csv: Option<PathBuf>,
     /// Write every pair's correspondences (u, v, x, y, z, score, inlier) as CSV into this folder,
@@ -122,20 +124,31 @@ pub struct PairRow {
     pub correspondences: usize,
     /// PnP-RANSAC inliers (0 without a pose).
     pub pnp_inliers: usize,
+    /// The estimated pose, when PnP-RANSAC found one.
+    pub cloud_to_camera: Option<Se3>,
 }
 
-/// `--pairs-csv`: one row per pair; the error columns are empty where no pose was estimated.
+/// `--pairs-csv`: one row per pair; the error and pose columns are empty where no pose was
+/// estimated. The pose is one column of 12 space-separated numbers, `[R | t]` row-major.
 fn pairs_csv(eval: &Evaluation) -> String {
     let mut out = String::from(
         "scene,image_file,cloud_file,overlap,inlier_ratio,correspondences,pnp_inliers,\
-         registered,rmse_m,rre_deg,rte_m\n",
+         registered,rmse_m,rre_deg,rte_m,cloud_to_camera\n",
     );
     for (row, m) in eval.pair_rows.iter().zip(&eval.pairs) {
         let errors = m.registration.map_or(",,".to_string(), |r| {
             format!("{:.5},{:.4},{:.5}", r.rmse_m, r.rre_deg, r.rte_m)
         });
+        let pose = row.cloud_to_camera.as_ref().map_or(String::new(), |t| {
+            let m = t.matrix();
+            (0..3)
+                .flat_map(|i| (0..4).map(move |j| (i, j)))
+                .map(|(i, j)| format!("{:.7}", m[(i, j)]))
+                .collect::<Vec<_>>()
+                .join(" ")
+        });
         out.push_str(&format!(
-            "{},{},{},{:.4},{:.5},{},{},{},{errors}\n",
+            "{},{},{},{:.4},{:.5},{},{},{},{errors},{pose}\n",
             m.scene,
             row.image_file,
             row.cloud_file,
@@ -252,6 +265,7 @@ pub fn evaluate(model: &Matr, bench: &MatrBenchmark, o: &EvalOptions<'_>) -> Res
             overlap: pair.overlap,
             correspondences: registration.correspondences.pixels.len(),
             pnp_inliers: registration.pose.as_ref().map_or(0, |p| p.inlier_count),
+            cloud_to_camera: registration.pose.as_ref().ok().map(|p| p.cloud_to_camera),
         });
         network_s += registration.network_s;
         pnp_s += registration.pnp_s;

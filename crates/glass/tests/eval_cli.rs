@@ -90,12 +90,7 @@ fn eval_prints_the_tables_and_writes_the_reports() {
     let rows: Vec<Vec<&str>> = rows.lines().map(|l| l.split(',').collect()).collect();
     assert_eq!(rows.len(), 3, "a header and 2 pairs: {rows:?}");
     assert_eq!(rows[0][..3], ["scene", "image_file", "cloud_file"]);
-    assert_eq!(rows[0].len(), 11);
-    for (row, pair) in rows[1..].iter().zip(&truth) {
-        assert_eq!(row.len(), 11, "{row:?}");
-        assert_eq!(row[1], pair.image_file);
-        assert_eq!(row[2], pair.cloud_file);
-    }
+    check_pose_column(&rows, &truth);
     let dumped = first.lines().count() - 1;
     assert_eq!(
         rows[1][5].parse::<usize>().unwrap(),
@@ -105,6 +100,29 @@ fn eval_prints_the_tables_and_writes_the_reports() {
     );
     let inliers: usize = rows[1][6].parse().unwrap();
     assert!(inliers <= dumped, "{:?}", rows[1]);
+
+    // The bundled model gives poses (wrong ones in this new room, but poses): the pose
+    // column carries them.
+    let bundled = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("assets")
+        .join("demo-tiny-glass.safetensors");
+    let bundled_csv = dir.path().join("pairs-bundled.csv");
+    ok(&glass(&[
+        "eval",
+        "--weights",
+        bundled.to_str().unwrap(),
+        "--data",
+        &data,
+        "--split",
+        "test",
+        "--max-pairs",
+        "2",
+        "--pairs-csv",
+        bundled_csv.to_str().unwrap(),
+    ]));
+    let text = std::fs::read_to_string(&bundled_csv).unwrap();
+    let rows: Vec<Vec<&str>> = text.lines().map(|l| l.split(',').collect()).collect();
+    assert!(check_pose_column(&rows, &truth) >= 1, "{rows:?}");
 
     // Several splits at once: `all` is train, val and test in that order.
     let all = ok(&glass(&[
@@ -258,4 +276,39 @@ fn eval_prints_the_tables_and_writes_the_reports() {
         "{}",
         String::from_utf8_lossy(&no_split.stderr)
     );
+}
+
+/// Checks the `--pairs-csv` rows (header first) against the split's truth: 12 columns, the
+/// pose column `[R | t]` row-major whose rotation and translation errors against the truth are
+/// the row's RRE and RTE, empty exactly where no pose was estimated. Returns the rows with a pose.
+fn check_pose_column(rows: &[Vec<&str>], truth: &[glass_data::matr::MatrPair]) -> usize {
+    let mut posed = 0;
+    assert_eq!(rows[0].len(), 12);
+    assert_eq!(rows[0][11], "cloud_to_camera");
+    for (row, pair) in rows[1..].iter().zip(truth) {
+        assert_eq!(row.len(), 12, "{row:?}");
+        assert_eq!(row[1], pair.image_file);
+        assert_eq!(row[2], pair.cloud_file);
+        // The pose column: [R | t] row-major, whose rotation and translation errors against
+        // the truth are the row's RRE and RTE.
+        if row[11].is_empty() {
+            assert!(row[9].is_empty(), "no pose, no errors: {row:?}");
+            continue;
+        }
+        posed += 1;
+        assert_eq!(row[11].split(' ').count(), 12, "{row:?}");
+        let pose = glass_geometry::Se3::parse_matrix_text(&format!("{} 0 0 0 1", row[11])).unwrap();
+        let rre = glass_geometry::metrics::relative_rotation_error_deg(&pair.cloud_to_image, &pose);
+        let rte =
+            glass_geometry::metrics::relative_translation_error_m(&pair.cloud_to_image, &pose);
+        assert!(
+            (rre - row[9].parse::<f64>().unwrap()).abs() < 1e-3,
+            "{rre} {row:?}"
+        );
+        assert!(
+            (rte - row[10].parse::<f64>().unwrap()).abs() < 1e-4,
+            "{rte} {row:?}"
+        );
+    }
+    posed
 }
