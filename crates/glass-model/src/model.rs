@@ -500,9 +500,9 @@ impl Matr {
         (levels, img_feats_c, pcd_feats_c)
     }
 
-    /// Stages 1-4 and the normalised fine features.
+    /// Stages 1-4 and the normalised fine features, every pixel's.
     pub fn features(&self, input: &MatrInput) -> Result<MatrFeatures> {
-        self.features_timed(input, &mut |_| {})
+        self.features_with(input, false, &mut |_| {})
     }
 
     /// [`Matr::features`] with the fine image features computed on demand (exact at every
@@ -513,14 +513,19 @@ impl Matr {
         self.features_with(input, deferred, &mut |_| {})
     }
 
-    /// [`Matr::features`], calling `mark(stage)` after each stage (`image_backbone`,
-    /// `point_backbone`, `transformer`, `pyramid`), for timing them (`glass bench train`).
+    /// The features of a training step, calling `mark(stage)` after each stage
+    /// (`image_backbone`, `point_backbone`, `transformer`, `pyramid`), for timing them
+    /// (`glass bench train`). As in [`Matr::features_for_matching`], the fine image features are
+    /// computed at the pixels the losses read (a few thousand of a 640x480 map), so the
+    /// full-resolution map's last two layers and their gradients are not computed everywhere;
+    /// every pixel's when `model.center_features` needs their mean.
     pub fn features_timed(
         &self,
         input: &MatrInput,
         mark: &mut dyn FnMut(&'static str),
     ) -> Result<MatrFeatures> {
-        self.features_with(input, false, mark)
+        let deferred = !self.config.model.center_features;
+        self.features_with(input, deferred, mark)
     }
 
     fn features_with(
