@@ -4,8 +4,10 @@
 # (scripts/analysis/dev_split.py), scored with `glass eval` at each setting (PnP threshold,
 # coarse pairs, pose-guided re-matching), then how far the matches are from the truth
 # (scripts/analysis/match_errors.py) and how they are laid out within a pair: offset, zoom, what
-# they depend on (scripts/analysis/match_bias.py, transform_bench.py). Data: scripts/protocol-data.sh. The README's numbers are
-# the previous bundle's: `git show 0e2dd1c:crates/glass/assets/demo-tiny-glass.safetensors > F`.
+# they depend on (scripts/analysis/match_bias.py, transform_bench.py). Data:
+# scripts/protocol-data.sh. The README's settings and match-error numbers are the previous
+# bundle's (`git show 0e2dd1c:crates/glass/assets/demo-tiny-glass.safetensors > F`); its offset,
+# zoom and second-pass numbers are the bundled model's (the default WEIGHTS).
 #   bash scripts/dev-sweep.sh [WEIGHTS] [WORK_DIR]    (default: the bundled synthetic model, runs/)
 # Writes WORK/dev-sweep/<setting>.{txt,json,csv} and prints one line per setting: IR, FMR, RR.
 set -euo pipefail
@@ -18,10 +20,10 @@ WORK="${2:-runs}"
 OUT="$WORK/dev-sweep"
 mkdir -p "$OUT"
 "$GLASS_TORCH_VENV/bin/python" scripts/analysis/dev_split.py "$WORK/proto-tour-q5" "$WORK/proto-tour" --pairs 200
-setting() { # NAME [EVAL ARGS...]
+setting() { # NAME [EVAL ARGS...]; DATA (default WORK/proto-tour-q5) the benchmark
     local name="$1"
     shift
-    "$GLASS" eval --weights "$WEIGHTS" --data "$WORK/proto-tour-q5" --split dev --threads 1 \
+    "$GLASS" eval --weights "$WEIGHTS" --data "${DATA:-$WORK/proto-tour-q5}" --split dev --threads 1 \
         --json "$OUT/$name.json" --pairs-csv "$OUT/$name.csv" "$@" > "$OUT/$name.txt" 2>&1
     printf '%-16s IR / FMR / RR (%%): %s\n' "$name" \
         "$(grep -E 'Inlier Ratio|Feature Matching|Registration Recall' "$OUT/$name.txt" |
@@ -59,8 +61,4 @@ rm -rf "$OUT/shifted"
 rm -rf "$OUT/second-pass"
 "$GLASS_TORCH_VENV/bin/python" scripts/analysis/transform_bench.py "$WORK/proto-tour-q5" dev "$OUT/second-pass" \
     --pose-csv "$OUT/px8-c32.csv"
-"$GLASS" eval --weights "$WEIGHTS" --data "$OUT/second-pass" --split dev --threads 1 \
-    --json "$OUT/second-pass.json" > "$OUT/second-pass.txt" 2>&1
-printf '%-16s IR / FMR / RR (%%): %s\n' second-pass \
-    "$(grep -E 'Inlier Ratio|Feature Matching|Registration Recall' "$OUT/second-pass.txt" |
-        awk -F'|' '{printf "%s ", $(NF-1)}')"
+DATA="$OUT/second-pass" setting second-pass

@@ -10,9 +10,11 @@ taken as the camera's: how much larger or smaller the cloud looks from its own f
 
     ~/.cache/glass/torch-2.13.0/bin/python scripts/analysis/match_bias.py BENCH SPLIT DUMP \\
         [--width 128] [--inliers] [--pairs-csv PAIRS.csv] [--compare BENCH2 DUMP2] [--depth-check N]
+        [--verbose]
 
 --inliers keeps only the matches that PnP-RANSAC kept (the dump's pnp_inlier column), the
-ones the pose rests on. --pairs-csv adds each pair's registered flag and RMSE to the per-pair lines (--verbose).
+ones the pose rests on. --verbose prints a line per pair; --pairs-csv adds its registered flag
+and RMSE there and splits the summary into registered and unregistered pairs.
 --compare: the same pairs in another benchmark copy (transform_bench.py) and its dump: how much
 the offsets agree (correlation per axis).
 --depth-check N: for the first N pairs, the full-resolution image shift (within 3 px) that best

@@ -519,7 +519,7 @@ impl Matr {
     /// computed at the pixels the losses read (a few thousand of a 640x480 map), so the
     /// full-resolution map's last two layers and their gradients are not computed everywhere;
     /// every pixel's when `model.center_features` needs their mean.
-    pub fn features_timed(
+    pub fn features_for_training(
         &self,
         input: &MatrInput,
         mark: &mut dyn FnMut(&'static str),

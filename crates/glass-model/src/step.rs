@@ -119,7 +119,7 @@ pub fn gradients(
 }
 
 /// [`gradients`], calling `mark(part)` after each part: the forward's stages (see
-/// [`Matr::features_timed`]), `loss` and `backward` (for `glass bench train`).
+/// [`Matr::features_for_training`]), `loss` and `backward` (for `glass bench train`).
 pub fn gradients_timed(
     model: &Matr,
     params: &[(String, Tensor)],
@@ -128,7 +128,7 @@ pub fn gradients_timed(
     epoch: f64,
     mark: &mut dyn FnMut(&'static str),
 ) -> Result<Gradients> {
-    let features = model.features_timed(input, mark)?;
+    let features = model.features_for_training(input, mark)?;
     let losses = model.loss(&features, &input.pyramid, targets, epoch)?;
     let terms = LossTerms::of(&losses);
     let fine_recall = losses.fine_recall.double_value(&[]);

@@ -289,8 +289,6 @@ fn check_pose_column(rows: &[Vec<&str>], truth: &[glass_data::matr::MatrPair]) -
         assert_eq!(row.len(), 12, "{row:?}");
         assert_eq!(row[1], pair.image_file);
         assert_eq!(row[2], pair.cloud_file);
-        // The pose column: [R | t] row-major, whose rotation and translation errors against
-        // the truth are the row's RRE and RTE.
         if row[11].is_empty() {
             assert!(row[9].is_empty(), "no pose, no errors: {row:?}");
             continue;
