@@ -4,7 +4,8 @@
 # (scripts/analysis/dev_split.py), scored with `glass eval` at each setting (PnP threshold,
 # coarse pairs, pose-guided re-matching), then how far the matches are from the truth
 # (scripts/analysis/match_errors.py) and how they are laid out within a pair: offset, zoom, what
-# they depend on (scripts/analysis/match_bias.py, transform_bench.py). Data:
+# they depend on (scripts/analysis/match_bias.py, transform_bench.py: half-voxel and 30 cm
+# offsets of the clouds, a second pass, queries zoomed by 5 %; pick_pose.py). Data:
 # scripts/protocol-data.sh. The README's settings and match-error numbers are the previous
 # bundle's (`git show 0e2dd1c:crates/glass/assets/demo-tiny-glass.safetensors > F`); its offset,
 # zoom and second-pass numbers are the bundled model's (the default WEIGHTS).
@@ -62,3 +63,19 @@ rm -rf "$OUT/second-pass"
 "$GLASS_TORCH_VENV/bin/python" scripts/analysis/transform_bench.py "$WORK/proto-tour-q5" dev "$OUT/second-pass" \
     --pose-csv "$OUT/px8-c32.csv"
 DATA="$OUT/second-pass" setting second-pass
+# Through another lens: every query zoomed by 5 % (in and out) about its centre, the intrinsics
+# with it; and would keeping, per pair, the pose of one of the three versions help?
+for z in 0.95 1.05; do
+    rm -rf "$OUT/zoom-$z"
+    "$GLASS_TORCH_VENV/bin/python" scripts/analysis/transform_bench.py "$WORK/proto-tour-q5" dev "$OUT/zoom-$z" --zoom "$z"
+    DATA="$OUT/zoom-$z" setting "zoom-$z"
+done
+"$GLASS_TORCH_VENV/bin/python" scripts/analysis/pick_pose.py native="$OUT/px8-c32.csv" \
+    zoom-0.95="$OUT/zoom-0.95.csv" zoom-1.05="$OUT/zoom-1.05.csv"
+# Clouds translated by 30 cm: does the network lean on where the cloud sits in its frame?
+for offset in 0.3,0,0 0,0,0.3; do
+    rm -rf "$OUT/offset-$offset"
+    "$GLASS_TORCH_VENV/bin/python" scripts/analysis/transform_bench.py "$WORK/proto-tour-q5" dev "$OUT/offset-$offset" \
+        --offset "$offset"
+    DATA="$OUT/offset-$offset" setting "offset-$offset"
+done

@@ -19,7 +19,8 @@
 #   WORK/proto-rk-q5      every 5th frame a query (training pairs; val: dozens of pairs)
 #   WORK/proto-rk         one query per block (the paper's count, beside it).
 # Fragments at 5 cm voxels (the demo configs' stage-0 voxel). Each step is skipped or resumed
-# when its output exists.
+# when its output exists. SETS names the data sets to build (default all three):
+#   SETS=tour bash scripts/protocol-data.sh     (only the shared-tour rooms)
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$ROOT"
@@ -37,17 +38,28 @@ prepare_walks() { # RAW OUT
     [ -d "$WORK/$2" ] || "$GLASS" prepare 7scenes --raw "$1" --out "$WORK/$2" "${PREP[@]}"
     cp "$WORK/$2-q5/metadata/test.pkl" "$WORK/$2-q5/metadata/val.pkl"
 }
-[ -d "$WORK/synth-train" ] || "$GLASS" synth --out "$WORK/synth-train" --scenes 12 --seed 1000
-walks_raw "$WORK/synth-train" "$WORK/proto-synth-raw"
-prepare_walks "$WORK/proto-synth-raw" proto-synth
-[ -d "$WORK/tour-train" ] || "$GLASS" synth --out "$WORK/tour-train" --scenes 4 --frames 1500 --seed 1000 --shared-tour
-walks_raw "$WORK/tour-train" "$WORK/proto-tour-raw"
-prepare_walks "$WORK/proto-tour-raw" proto-tour
-
-split_track 600 "$WORK/proto-rk-raw/redkitchen" "$SHARED/data/real/7scenes-redkitchen-100-699/camera-intrinsics.txt" \
-    "$SHARED/data/real/7scenes-redkitchen" "$SHARED/data/real/7scenes-redkitchen-100-699"
-[ -d "$WORK/proto-rk-q5" ] || "$GLASS" prepare 7scenes --raw "$WORK/proto-rk-raw" --out "$WORK/proto-rk-q5" "${PREP[@]}" --query-every 5
-[ -d "$WORK/proto-rk" ] || "$GLASS" prepare 7scenes --raw "$WORK/proto-rk-raw" --out "$WORK/proto-rk" "${PREP[@]}"
-for d in proto-synth-q5 proto-synth proto-tour-q5 proto-tour proto-rk-q5 proto-rk; do
+SETS="${SETS:-synth tour rk}"
+wanted() { case " $SETS " in *" $1 "*) return 0 ;; *) return 1 ;; esac }
+built=()
+if wanted synth; then
+    [ -d "$WORK/synth-train" ] || "$GLASS" synth --out "$WORK/synth-train" --scenes 12 --seed 1000
+    walks_raw "$WORK/synth-train" "$WORK/proto-synth-raw"
+    prepare_walks "$WORK/proto-synth-raw" proto-synth
+    built+=(proto-synth-q5 proto-synth)
+fi
+if wanted tour; then
+    [ -d "$WORK/tour-train" ] || "$GLASS" synth --out "$WORK/tour-train" --scenes 4 --frames 1500 --seed 1000 --shared-tour
+    walks_raw "$WORK/tour-train" "$WORK/proto-tour-raw"
+    prepare_walks "$WORK/proto-tour-raw" proto-tour
+    built+=(proto-tour-q5 proto-tour)
+fi
+if wanted rk; then
+    split_track 600 "$WORK/proto-rk-raw/redkitchen" "$SHARED/data/real/7scenes-redkitchen-100-699/camera-intrinsics.txt" \
+        "$SHARED/data/real/7scenes-redkitchen" "$SHARED/data/real/7scenes-redkitchen-100-699"
+    [ -d "$WORK/proto-rk-q5" ] || "$GLASS" prepare 7scenes --raw "$WORK/proto-rk-raw" --out "$WORK/proto-rk-q5" "${PREP[@]}" --query-every 5
+    [ -d "$WORK/proto-rk" ] || "$GLASS" prepare 7scenes --raw "$WORK/proto-rk-raw" --out "$WORK/proto-rk" "${PREP[@]}"
+    built+=(proto-rk-q5 proto-rk)
+fi
+for d in "${built[@]}"; do
     echo "== $d"; head -n 3 "$WORK/$d/summary.txt"
 done

@@ -12,7 +12,8 @@
 #    the same for t-tour-glass-c at TOUR_C_EPOCH (default its last; epoch N is the schedule's 5+N)
 #    and for t-tour-glass-ft at FT_EPOCH (default its last; to WORK/eval-tour-ft-EPOCH/), and for
 #    t-tour-glass-tight / t-tour-glass-plain at TIGHT_EPOCH / PLAIN_EPOCH (to
-#    WORK/eval-tour-tight-EPOCH/, WORK/eval-tour-plain-EPOCH/);
+#    WORK/eval-tour-tight-EPOCH/, WORK/eval-tour-plain-EPOCH/), and for t-tour-glass-zoom /
+#    t-tour-glass-nozoom at ZOOM_EPOCH / NOZOOM_EPOCH (to WORK/eval-tour-zoom-EPOCH/, ...);
 # 5. t-rk-glass-c at RK_C_EPOCH (default its last; epoch N is the schedule's 34+N) as in 3.
 # Reports go to WORK/eval-EPOCH/<run>-<data>.{txt,json} (the tour runs' to WORK/eval-tour-EPOCH/,
 # t-tour-glass-c's to WORK/eval-tour-c-EPOCH/, t-rk-glass-c's to WORK/eval-rk-c-EPOCH/).
@@ -67,6 +68,8 @@ tour_run t-tour-glass-c c "${TOUR_C_EPOCH:-$(last_epoch t-tour-glass-c)}"
 tour_run t-tour-glass-ft ft "${FT_EPOCH:-$(last_epoch t-tour-glass-ft)}"
 tour_run t-tour-glass-tight tight "${TIGHT_EPOCH:-$(last_epoch t-tour-glass-tight)}"
 tour_run t-tour-glass-plain plain "${PLAIN_EPOCH:-$(last_epoch t-tour-glass-plain)}"
+tour_run t-tour-glass-zoom zoom "${ZOOM_EPOCH:-$(last_epoch t-tour-glass-zoom)}"
+tour_run t-tour-glass-nozoom nozoom "${NOZOOM_EPOCH:-$(last_epoch t-tour-glass-nozoom)}"
 rk_c_epoch="${RK_C_EPOCH:-$(last_epoch t-rk-glass-c)}"
 if [ "$rk_c_epoch" != 0 ]; then
     out="$WORK/eval-rk-c-$rk_c_epoch"

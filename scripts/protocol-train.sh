@@ -23,6 +23,12 @@
 #                        (configs/demo-tiny-glass-tight.toml): --init, lr 1.2e-4 x0.8, seed 7402
 #   WORK/t-tour-glass-plain (only when named in RUNS) the same start, lr and seed with the demo
 #                        config's radii: the plain recipe on the same steps
+#   WORK/t-tour-glass-zoom (only when named in RUNS) the model bundled by commit fdd9517
+#                        (t-tour-glass-tight epoch 6) fine-tuned with the image zoom
+#                        (--image-zoom 1.2: each training image zoomed by a seeded factor in
+#                        [1/1.2, 1.2]): --init, the tight config, lr 5e-5 x0.8, seed 7403
+#   WORK/t-tour-glass-nozoom (only when named in RUNS) the same start, lr and seed without the
+#                        zoom: the plain recipe on the same steps
 # lr 1e-3 (x0.95 per epoch), validation on 40 pairs of the held-out walk / frames 600-699.
 #   bash scripts/protocol-train.sh [WORK_DIR] [EPOCHS]    (default runs/, 60 epochs or $EPOCHS; reruns resume)
 #   RUNS="t-tour-glass t-tour-matr" bash scripts/protocol-train.sh    (only those runs)
@@ -84,4 +90,13 @@ LR=1.2e-4 INIT="$tour25" train t-tour-glass-tight demo-tiny-glass-tight proto-to
     --epoch-pairs 1500 --lr-decay 0.8 --seed 7402 &
 LR=1.2e-4 INIT="$tour25" train t-tour-glass-plain demo-tiny-glass proto-tour-q5 \
     --epoch-pairs 1500 --lr-decay 0.8 --seed 7402 &
+# The synthetic model as commit fdd9517 bundled it (t-tour-glass-tight epoch 6).
+tight6="$WORK/t-tour-glass-tight-epoch-006.safetensors"
+for run in t-tour-glass-zoom t-tour-glass-nozoom; do
+    from_git "$run" fdd9517 crates/glass/assets/demo-tiny-glass.safetensors "$tight6"
+done
+LR=5e-5 INIT="$tight6" train t-tour-glass-zoom demo-tiny-glass-tight proto-tour-q5 \
+    --epoch-pairs 1500 --lr-decay 0.8 --seed 7403 --image-zoom 1.2 &
+LR=5e-5 INIT="$tight6" train t-tour-glass-nozoom demo-tiny-glass-tight proto-tour-q5 \
+    --epoch-pairs 1500 --lr-decay 0.8 --seed 7403 &
 wait

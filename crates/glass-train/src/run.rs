@@ -342,6 +342,17 @@ fn check_options(o: &TrainOptions) -> Result<()> {
             s.depth_mask_ratio
         )));
     }
+    if !(1.0..=2.0).contains(&s.image_zoom) {
+        return Err(bad(format!(
+            "--image-zoom {}: must be in [1, 2] (1 = none)",
+            s.image_zoom
+        )));
+    }
+    if s.image_zoom > 1.0 && s.label_depth.is_some() {
+        return Err(bad(
+            "--image-zoom and --label-depth together: the label depth is not zoomed with the image",
+        ));
+    }
     if o.max_pairs == Some(0) {
         return Err(bad("--max-pairs 0: must be >= 1"));
     }

@@ -45,6 +45,9 @@ pub struct SampleOptions {
     pub depth_noise_sigma_m: f32,
     /// Fraction of the label depth's pixels masked out (0 = none).
     pub depth_mask_ratio: f32,
+    /// With `augment`: the largest zoom of the image (a seeded factor, log-uniform in
+    /// `[1 / image_zoom, image_zoom]`, see [`zoom_window`]); 1 = none.
+    pub image_zoom: f64,
 }
 
 impl Default for SampleOptions {
@@ -56,6 +59,7 @@ impl Default for SampleOptions {
             label_depth: None,
             depth_noise_sigma_m: 0.0,
             depth_mask_ratio: 0.0,
+            image_zoom: 1.0,
         }
     }
 }
@@ -75,6 +79,96 @@ const SALT_SUBSAMPLE: u64 = 1;
 const SALT_AUGMENT: u64 = 2;
 const SALT_FINE_PAIRS: u64 = 3;
 const SALT_DEPTH: u64 = 4;
+const SALT_ZOOM: u64 = 5;
+
+/// A window of the full-resolution image, in its pixels: `x0, y0` the top-left corner (< 0 or
+/// past the image when the window is larger: zooming out), `width, height` its size.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ZoomWindow {
+    pub x0: i64,
+    pub y0: i64,
+    pub width: u32,
+    pub height: u32,
+}
+
+/// The seeded window of a `width x height` image that an image zoom shows: a factor `z`
+/// log-uniform in `[1 / max_zoom, max_zoom]` (> 1 zooms in: a crop; < 1 zooms out: the image
+/// inside a black border), the window `1 / z` of the image's size at a uniform position that
+/// keeps the image inside it or it inside the image. Resizing the window to the network's size
+/// is a camera of `z` times the focal length: the same cloud at other apparent sizes, which the
+/// fixed intrinsics of one benchmark never show (the matches of near misses are off by a zoom).
+pub fn zoom_window(width: u32, height: u32, max_zoom: f64, seed: u64) -> ZoomWindow {
+    use rand::Rng;
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let log_max = max_zoom.max(1.0).ln();
+    let z = if log_max > 0.0 {
+        rng.random_range(-log_max..=log_max).exp()
+    } else {
+        1.0
+    };
+    let size = |n: u32| ((f64::from(n) / z).round() as u32).max(1);
+    let (wc, hc) = (size(width), size(height));
+    let mut corner = |n: u32, c: u32| {
+        let slack = i64::from(n) - i64::from(c);
+        let (lo, hi) = (slack.min(0), slack.max(0));
+        rng.random_range(lo..=hi)
+    };
+    let x0 = corner(width, wc);
+    let y0 = corner(height, hc);
+    ZoomWindow {
+        x0,
+        y0,
+        width: wc,
+        height: hc,
+    }
+}
+
+/// The image, depth and intrinsics seen through `window` (outside the image: black, invalid
+/// depth); the depth is registered to the image (the benchmark loader checks its size).
+fn apply_zoom(
+    image: &RgbImage,
+    depth: &DepthMap,
+    intrinsics: &Intrinsics,
+    window: ZoomWindow,
+) -> Result<(RgbImage, DepthMap, Intrinsics)> {
+    if (depth.width, depth.height) != (image.width() as usize, image.height() as usize) {
+        return Err(bad(format!(
+            "image zoom: depth {}x{} for an image of {}x{}",
+            depth.width,
+            depth.height,
+            image.width(),
+            image.height()
+        )));
+    }
+    let mut canvas = RgbImage::new(window.width, window.height);
+    image::imageops::replace(&mut canvas, image, -window.x0, -window.y0);
+    let (dw, dh) = (window.width as usize, window.height as usize);
+    let mut out = vec![0.0f32; dw * dh];
+    for (v, row) in out.chunks_mut(dw).enumerate() {
+        let sv = v as i64 + window.y0;
+        if sv < 0 || sv >= depth.height as i64 {
+            continue;
+        }
+        for (u, d) in row.iter_mut().enumerate() {
+            let su = u as i64 + window.x0;
+            if su >= 0 && su < depth.width as i64 {
+                *d = depth.depth_m[sv as usize * depth.width + su as usize];
+            }
+        }
+    }
+    let zoomed_depth = DepthMap {
+        width: dw,
+        height: dh,
+        depth_m: out,
+    };
+    let k = Intrinsics::new(
+        intrinsics.fx,
+        intrinsics.fy,
+        intrinsics.cx - window.x0 as f64,
+        intrinsics.cy - window.y0 as f64,
+    )?;
+    Ok((canvas, zoomed_depth, k))
+}
 
 /// Nearest-neighbour resize of a depth map (pixel centres aligned, as the image resize).
 fn resize_depth_nearest(depth: &DepthMap, width: usize, height: usize) -> DepthMap {
@@ -148,7 +242,18 @@ fn build(
     seed: u64,
     device: Device,
 ) -> Result<Sample> {
-    let sample = bench.load(pair)?;
+    let mut sample = bench.load(pair)?;
+    if opts.augment && opts.image_zoom > 1.0 {
+        let window = zoom_window(
+            sample.image.width(),
+            sample.image.height(),
+            opts.image_zoom,
+            sub_seed(seed, SALT_ZOOM),
+        );
+        let (image, depth, intrinsics) =
+            apply_zoom(&sample.image, &sample.depth, &sample.intrinsics, window)?;
+        (sample.image, sample.depth, sample.intrinsics) = (image, depth, intrinsics);
+    }
     let p = &config.model.patches;
     let (w, h) = (p.image_width as usize, p.image_height as usize);
     let depth = if (sample.depth.width, sample.depth.height) == (w, h) {
@@ -357,6 +462,107 @@ mod tests {
         assert_eq!(sub_seed(7, 1), sub_seed(7, 1));
         assert_ne!(sub_seed(7, 1), sub_seed(7, 2));
         assert_ne!(sub_seed(7, 1), sub_seed(8, 1));
+    }
+
+    #[test]
+    fn train_zoom_windows_repeat_and_keep_the_image_inside_or_around() {
+        assert_eq!(
+            zoom_window(640, 480, 1.0, 3),
+            ZoomWindow {
+                x0: 0,
+                y0: 0,
+                width: 640,
+                height: 480
+            }
+        );
+        let (mut zoomed_in, mut zoomed_out) = (0, 0);
+        for seed in 0..200 {
+            let w = zoom_window(640, 480, 1.25, seed);
+            assert_eq!(w, zoom_window(640, 480, 1.25, seed));
+            let z = 640.0 / f64::from(w.width);
+            assert!((0.799..=1.251).contains(&z), "zoom {z}");
+            assert!((f64::from(w.height) - 480.0 / z).abs() <= 1.0);
+            let (right, bottom) = (w.x0 + i64::from(w.width), w.y0 + i64::from(w.height));
+            if w.width <= 640 {
+                zoomed_in += 1;
+                assert!(
+                    w.x0 >= 0 && w.y0 >= 0 && right <= 640 && bottom <= 480,
+                    "{w:?}"
+                );
+            } else {
+                zoomed_out += 1;
+                assert!(
+                    w.x0 <= 0 && w.y0 <= 0 && right >= 640 && bottom >= 480,
+                    "{w:?}"
+                );
+            }
+        }
+        assert!(
+            zoomed_in > 50 && zoomed_out > 50,
+            "{zoomed_in} / {zoomed_out}"
+        );
+    }
+
+    #[test]
+    fn train_zoom_moves_pixels_depth_and_principal_point_together() {
+        let (w, h) = (40u32, 30u32);
+        let image = RgbImage::from_fn(w, h, |u, v| image::Rgb([u as u8, v as u8, 7]));
+        let depth_m: Vec<f32> = (0..w * h).map(|i| 1.0 + i as f32 * 1e-3).collect();
+        let depth = DepthMap::from_metres(w as usize, h as usize, depth_m).unwrap();
+        let k = Intrinsics::new(30.0, 31.0, 19.5, 14.5).unwrap();
+        let point = [0.1, -0.05, 1.3];
+        let project = |k: &Intrinsics| {
+            (
+                k.fx * point[0] / point[2] + k.cx,
+                k.fy * point[1] / point[2] + k.cy,
+            )
+        };
+        let (u, v) = project(&k);
+        for window in [
+            ZoomWindow {
+                x0: 5,
+                y0: 3,
+                width: 32,
+                height: 24,
+            },
+            ZoomWindow {
+                x0: -4,
+                y0: -2,
+                width: 48,
+                height: 36,
+            },
+        ] {
+            let (zi, zd, zk) = apply_zoom(&image, &depth, &k, window).unwrap();
+            assert_eq!((zi.width(), zi.height()), (window.width, window.height));
+            assert_eq!(
+                (zd.width, zd.height),
+                (window.width as usize, window.height as usize)
+            );
+            let (zu, zv) = project(&zk);
+            assert!((zu - (u - window.x0 as f64)).abs() < 1e-12);
+            assert!((zv - (v - window.y0 as f64)).abs() < 1e-12);
+            // The pixel under the projection shows the same content and depth as before.
+            let (pu, pv) = (u.round() as u32, v.round() as u32);
+            let (qu, qv) = (zu.round() as u32, zv.round() as u32);
+            assert_eq!(zi.get_pixel(qu, qv), image.get_pixel(pu, pv));
+            assert_eq!(
+                zd.depth_m[qv as usize * zd.width + qu as usize],
+                depth.depth_m[(pv * w + pu) as usize]
+            );
+        }
+        // Zoomed out: the border is black and invalid.
+        let out = ZoomWindow {
+            x0: -4,
+            y0: -2,
+            width: 48,
+            height: 36,
+        };
+        let (zi, zd, _) = apply_zoom(&image, &depth, &k, out).unwrap();
+        assert_eq!(zi.get_pixel(1, 1), &image::Rgb([0, 0, 0]));
+        assert_eq!(zd.depth_m[zd.width + 1], 0.0);
+        assert_eq!(zi.get_pixel(4, 2), image.get_pixel(0, 0));
+        let mismatched = DepthMap::from_metres(20, 15, vec![1.0; 300]).unwrap();
+        assert!(apply_zoom(&image, &mismatched, &k, out).is_err());
     }
 
     #[test]

@@ -106,6 +106,12 @@ pub struct TrainArgs {
     /// No augmentation of the training clouds.
     #[arg(long)]
     pub no_augment: bool,
+    /// Also zoom each training image by a seeded factor in [1/Z, Z] (log-uniform; > 1 a crop,
+    /// < 1 the image in a black border) with its depth and intrinsics: the cloud at apparent
+    /// sizes that one camera never shows. 1 = none; not with --no-augment's runs or
+    /// --label-depth. Give it again with --resume.
+    #[arg(long, value_name = "Z", default_value_t = 1.0)]
+    pub image_zoom: f64,
     /// Also keep each epoch's weights as RUN_DIR/epoch-NNN.safetensors (a copy of that epoch's
     /// last.safetensors; epoch-000 holds the initial weights of a fresh run), to compare runs at
     /// the same epoch.
@@ -298,6 +304,7 @@ pub fn run(args: &TrainArgs) -> Result<()> {
             label_depth: args.label_depth.clone(),
             depth_noise_sigma_m: args.depth_noise,
             depth_mask_ratio: args.depth_mask,
+            image_zoom: args.image_zoom,
             ..SampleOptions::default()
         },
         keep_epochs: args.keep_epochs,

@@ -6,7 +6,7 @@
 //!   final weights and optimiser moments (tensor for tensor, exactly); so do 2 epochs with the
 //!   samples built in the loop (`--prefetch 0`) instead of by the worker thread;
 //! - the label options (--depth-noise/--depth-mask, --label-depth, --labels paper) change the
-//!   normal loss and nothing else;
+//!   normal loss and nothing else; --image-zoom changes the coarse and fine losses, repeatably;
 //! - `--init` starts a fresh run from a checkpoint's weights exactly (and refuses another
 //!   config's weights or a resumed run);
 //! - a non-finite loss stops with exit code 1 and keeps the last epoch's files;
@@ -256,6 +256,15 @@ fn train_resume_gives_the_losses_and_weights_of_a_straight_run() {
     );
     let plane = first_row("plane", &["--label-depth", labels.to_str().unwrap()]);
     let paper = first_row("paper", &["--labels", "paper"]);
+    // The image zoom changes what the pair's losses see (another image, depth and ground
+    // truth), the same way each time.
+    let zoomed = first_row("zoomed", &["--image-zoom", "1.3"]);
+    assert_ne!(
+        zoomed[1..3],
+        sensor[1..3],
+        "zoomed: other coarse and fine losses"
+    );
+    assert_eq!(first_row("zoomed-again", &["--image-zoom", "1.3"]), zoomed);
     eprintln!("loss, coarse, fine, normal, consistency: sensor {sensor:?}, perturbed {perturbed:?}, plane {plane:?}, paper {paper:?}");
     for (name, row) in [
         ("perturbed", &perturbed),
@@ -376,6 +385,21 @@ fn train_bad_input_exits_2_with_one_line() {
     assert_bad_input(
         &["train", "--data", data_s, "--out", run_s, "--resume"],
         "no finished epoch",
+    );
+    assert_bad_input(
+        &[
+            "train",
+            "--config",
+            "tiny-glass",
+            "--data",
+            data_s,
+            "--out",
+            run_s,
+            "--force",
+            "--image-zoom",
+            "3",
+        ],
+        "--image-zoom 3",
     );
     // A config without neighbour limits.
     assert_bad_input(
