@@ -1,10 +1,12 @@
 #!/usr/bin/env bash
 # The image-zoom fine-tune against the plain one (scripts/protocol-train.sh, runs
-# t-tour-glass-zoom and t-tour-glass-nozoom) on the development split (200 queries of the
+# t-tour-glass-zoom and t-tour-glass-nozoom; t-tour-glass-zoom-black is t-tour-glass-zoom as
+# commit b1f48a1 ran it, with black borders around its zoomed-out images, when its folder is
+# there) on the development split (200 queries of the
 # held-out walk that are not test images, scripts/analysis/dev_split.py): each kept epoch's RR
 # and IR at the network's own lens and with every query zoomed by 5 % out and in
 # (scripts/analysis/transform_bench.py --zoom), beside the start (the bundled model's file at
-# commit fdd9517). Data: scripts/protocol-data.sh (SETS=tour is enough).
+# commit fdd9517), and the start with `glass eval --lens-focal-px` on the zoomed queries. Data: scripts/protocol-data.sh (SETS=tour is enough).
 #   bash scripts/zoom-study.sh [WORK_DIR] [EPOCHS]    (default runs/, epochs "3 6 9 12 15 18")
 # Writes WORK/zoom-study/<run>-<epoch>-<lens>.{txt,csv} and prints a line per run and epoch.
 set -euo pipefail
@@ -42,9 +44,18 @@ score() { # NAME WEIGHTS: RR / IR on the dev split at each lens
     printf '%-26s %s\n' "$1" "$line"
 }
 score start "$start"
-for run in t-tour-glass-zoom t-tour-glass-nozoom; do
+for run in t-tour-glass-zoom t-tour-glass-zoom-black t-tour-glass-nozoom; do
     for epoch in $EPOCHS; do
         weights="$WORK/$run/$(printf 'epoch-%03d.safetensors' "$epoch")"
-        [ -f "$weights" ] && score "$run-$epoch" "$weights"
+        if [ -f "$weights" ]; then score "$run-$epoch" "$weights"; fi
     done
+done
+# The lens option on the zoomed queries: each brought back to the training focal length
+# (117 px at 128 wide) by a centred crop or a border of its mean colour.
+for lens in 0.95 1.05; do
+    "$GLASS" eval --weights "$start" --data "$OUT/dev-zoom-$lens" --split dev --threads 1 \
+        --lens-focal-px 117 > "$OUT/start-lens-$lens.txt" 2>&1
+    printf 'start, zoom %s, --lens-focal-px 117: RR %s / IR %s\n' "$lens" \
+        "$(grep -E 'Registration Recall' "$OUT/start-lens-$lens.txt" | awk -F'|' '{print $(NF-1)}' | tr -d ' ')" \
+        "$(grep -E 'Inlier Ratio' "$OUT/start-lens-$lens.txt" | awk -F'|' '{print $(NF-1)}' | tr -d ' ')"
 done

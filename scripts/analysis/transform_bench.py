@@ -44,13 +44,18 @@ def zoom_sources(n, z):
     return (np.arange(n) + 0.5 - n / 2) / z + n / 2 - 0.5
 
 
-def zoom_image(rgb, z):
-    """`(H, W, 3)` uint8 zoomed by `z` (bilinear; outside the input black)."""
+def zoom_image(rgb, z, fill="black"):
+    """`(H, W, 3)` uint8 zoomed by `z` (bilinear); outside the input `fill`: black, the image's
+    mean colour, or its edge pixels repeated."""
     h, w = rgb.shape[:2]
     img = np.zeros((h + 2, w + 2, 3), np.float64)
     img[1:-1, 1:-1] = rgb
+    if fill == "mean":
+        img[0, :] = img[-1, :] = img[:, 0] = img[:, -1] = rgb.reshape(-1, 3).mean(axis=0)
     v = zoom_sources(h, z) + 1
     u = zoom_sources(w, z) + 1
+    if fill == "edge":
+        v, u = np.clip(v, 1, h), np.clip(u, 1, w)
     v = np.clip(v, 0, h + 1 - 1e-9)
     u = np.clip(u, 0, w + 1 - 1e-9)
     v0, u0 = np.floor(v).astype(int), np.floor(u).astype(int)
@@ -58,7 +63,12 @@ def zoom_image(rgb, z):
     fv, fu = (v - v0)[:, None, None], (u - u0)[None, :, None]
     top = img[v0][:, u0] * (1 - fu) + img[v0][:, u1] * fu
     bottom = img[v1][:, u0] * (1 - fu) + img[v1][:, u1] * fu
-    return np.clip(np.rint(top * (1 - fv) + bottom * fv), 0, 255).astype(np.uint8)
+    out = top * (1 - fv) + bottom * fv
+    if fill == "mean":
+        outside = (zoom_sources(h, z)[:, None] < -0.5) | (zoom_sources(h, z)[:, None] > h - 0.5) | \
+            (zoom_sources(w, z)[None, :] < -0.5) | (zoom_sources(w, z)[None, :] > w - 0.5)
+        out[outside] = rgb.reshape(-1, 3).mean(axis=0)
+    return np.clip(np.rint(out), 0, 255).astype(np.uint8)
 
 
 def zoom_depth(depth, z):
@@ -82,7 +92,7 @@ def zoom_intrinsics(k, w, h, z):
     return out
 
 
-def write_zoomed(bench, out, pairs, z):
+def write_zoomed(bench, out, pairs, z, fill):
     """The split's images, depths and scene intrinsics zoomed by `z`; clouds and metadata as
     they are (the truth does not change: same camera, another lens)."""
     from PIL import Image
@@ -97,7 +107,7 @@ def write_zoomed(bench, out, pairs, z):
             with Image.open(os.path.join(bench, "data", pair[key])) as im:
                 if key == "image_file":
                     data = np.asarray(im.convert("RGB"))
-                    zoomed = Image.fromarray(zoom(data, z), "RGB")
+                    zoomed = Image.fromarray(zoom(data, z, fill), "RGB")
                     sizes[pair["scene_name"]] = (data.shape[1], data.shape[0])
                 else:
                     data = np.asarray(im).astype(np.uint16)
@@ -129,6 +139,8 @@ def main():
     how.add_argument("--offset")
     how.add_argument("--pose-csv")
     how.add_argument("--zoom", type=float)
+    ap.add_argument("--fill", choices=("black", "mean", "edge"), default="black",
+                    help="with --zoom below 1: what the border around the image shows")
     args = ap.parse_args()
     if os.path.exists(args.out):
         raise SystemExit(f"{args.out} exists: give a new folder")
@@ -136,7 +148,7 @@ def main():
     if args.zoom is not None:
         if not 0.25 <= args.zoom <= 4:
             raise SystemExit(f"--zoom {args.zoom}: expected a factor in [0.25, 4]")
-        finish(args, write_zoomed(args.bench, args.out, pairs, args.zoom))
+        finish(args, write_zoomed(args.bench, args.out, pairs, args.zoom, args.fill))
         return
     if args.offset:
         offset = np.array([float(x) for x in args.offset.split(",")])

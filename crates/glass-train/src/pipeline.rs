@@ -79,6 +79,110 @@ pub fn scale_intrinsics(
     )?)
 }
 
+/// A window of a full-resolution image, in its pixels: `x0, y0` the top-left corner (< 0 or
+/// past the image when the window is larger: zooming out), `width, height` its size. Resizing
+/// the window to the network's size is a camera of `image width / window width` times the focal
+/// length.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ZoomWindow {
+    pub x0: i64,
+    pub y0: i64,
+    pub width: u32,
+    pub height: u32,
+}
+
+/// The centred window of a `width x height` image with intrinsics `k` that, resized to
+/// `network_width` pixels, has a focal length of `focal_px` pixels (from `k.fx`; the aspect
+/// ratio kept). The network learns its training camera's scale: on the synthetic dev split a
+/// 5 % zoom of every query costs 14-31 points of RR, so a camera with another field of view is
+/// brought to the training lens this way. Bad input when that needs a zoom beyond 4x either way.
+pub fn lens_window(
+    width: u32,
+    height: u32,
+    k: &Intrinsics,
+    network_width: usize,
+    focal_px: f64,
+) -> Result<ZoomWindow> {
+    let zoom = focal_px * f64::from(width) / (k.fx * network_width as f64);
+    if !(zoom.is_finite() && (0.25..=4.0).contains(&zoom)) {
+        return Err(bad(format!(
+            "a lens of {focal_px} px at {network_width} px wide needs a zoom of {zoom:.3} of an              image of {width} px with fx {} px (at most 4x either way)",
+            k.fx
+        )));
+    }
+    let size = |n: u32| ((f64::from(n) / zoom).round() as u32).max(1);
+    let (wc, hc) = (size(width), size(height));
+    let corner = |n: u32, c: u32| (i64::from(n) - i64::from(c)).div_euclid(2);
+    Ok(ZoomWindow {
+        x0: corner(width, wc),
+        y0: corner(height, hc),
+        width: wc,
+        height: hc,
+    })
+}
+
+/// `image` seen through `window`, with its intrinsics; outside the image its mean colour. (A
+/// black border is far from anything the network trained on: on the synthetic dev split a
+/// 5 % zoom-out of every query registered 46.6 % of the pairs with a black border, 72.9 % with
+/// the mean colour, 67.9 % with the edge pixels repeated, 77.4 % unzoomed.)
+pub fn zoom_image(
+    image: &RgbImage,
+    k: &Intrinsics,
+    window: ZoomWindow,
+) -> Result<(RgbImage, Intrinsics)> {
+    let inside = window.x0 >= 0
+        && window.y0 >= 0
+        && window.x0 + i64::from(window.width) <= i64::from(image.width())
+        && window.y0 + i64::from(window.height) <= i64::from(image.height());
+    let fill = if inside {
+        image::Rgb([0, 0, 0])
+    } else {
+        mean_colour(image)
+    };
+    let mut canvas = RgbImage::from_pixel(window.width, window.height, fill);
+    image::imageops::replace(&mut canvas, image, -window.x0, -window.y0);
+    let k = Intrinsics::new(k.fx, k.fy, k.cx - window.x0 as f64, k.cy - window.y0 as f64)?;
+    Ok((canvas, k))
+}
+
+/// The mean colour of `image`, rounded (black when empty).
+fn mean_colour(image: &RgbImage) -> image::Rgb<u8> {
+    let n = u64::from(image.width()) * u64::from(image.height());
+    if n == 0 {
+        return image::Rgb([0, 0, 0]);
+    }
+    let mut sum = [0u64; 3];
+    for p in image.pixels() {
+        for c in 0..3 {
+            sum[c] += u64::from(p[c]);
+        }
+    }
+    image::Rgb(sum.map(|s| ((s + n / 2) / n) as u8))
+}
+
+/// `depth` (registered to the image of `window`) seen through `window`; outside it invalid.
+pub fn zoom_depth(depth: &DepthMap, window: ZoomWindow) -> DepthMap {
+    let (dw, dh) = (window.width as usize, window.height as usize);
+    let mut out = vec![0.0f32; dw * dh];
+    for (v, row) in out.chunks_mut(dw).enumerate() {
+        let sv = v as i64 + window.y0;
+        if sv < 0 || sv >= depth.height as i64 {
+            continue;
+        }
+        for (u, d) in row.iter_mut().enumerate() {
+            let su = u as i64 + window.x0;
+            if su >= 0 && su < depth.width as i64 {
+                *d = depth.depth_m[sv as usize * depth.width + su as usize];
+            }
+        }
+    }
+    DepthMap {
+        width: dw,
+        height: dh,
+        depth_m: out,
+    }
+}
+
 /// `image` resized (bilinear) to the config's network image size, with its intrinsics.
 pub fn network_image(
     image: RgbImage,
@@ -535,6 +639,41 @@ pub fn oracle_metrics(sample: &Sample, scene: &str, pnp: &PnpRansacOptions) -> P
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn lens_windows_bring_the_network_image_to_the_asked_focal_length() {
+        let k = Intrinsics::new(585.0, 585.0, 320.0, 240.0).unwrap();
+        // The training lens itself: the whole image.
+        let same = lens_window(640, 480, &k, 128, 117.0).unwrap();
+        assert_eq!(
+            same,
+            ZoomWindow {
+                x0: 0,
+                y0: 0,
+                width: 640,
+                height: 480
+            }
+        );
+        let image = RgbImage::from_pixel(640, 480, image::Rgb([9, 8, 7]));
+        let config = MatrConfig::preset("tiny").unwrap();
+        let w = config.model.patches.image_width as usize;
+        for (fx, focal_px) in [(585.0, 117.0 * 1.1), (520.0, 117.0), (650.0, 117.0)] {
+            let k = Intrinsics::new(fx, fx, 319.5, 239.5).unwrap();
+            let window = lens_window(640, 480, &k, w, focal_px * w as f64 / 128.0).unwrap();
+            // Centred: equal margins (to a pixel) on both sides.
+            let right = 640 - (window.x0 + i64::from(window.width));
+            assert!((window.x0 - right).abs() <= 1, "{window:?}");
+            let (zoomed, zk) = zoom_image(&image, &k, window).unwrap();
+            let (net, nk) = network_image(zoomed, &zk, &config).unwrap();
+            assert_eq!(net.width() as usize, w);
+            let want = focal_px * w as f64 / 128.0;
+            assert!((nk.fx / want - 1.0).abs() < 2e-3, "fx {} for {want}", nk.fx);
+            assert!((nk.fy / want - 1.0).abs() < 5e-3, "fy {} for {want}", nk.fy);
+            // The principal point stays at the centre (to half a source pixel).
+            assert!((nk.cx + 0.5 - w as f64 / 2.0).abs() < 0.15, "cx {}", nk.cx);
+        }
+        assert!(lens_window(640, 480, &k, 128, 117.0 * 5.0).is_err());
+    }
 
     #[test]
     fn pnp_options_keep_the_papers_threshold_unless_told() {

@@ -26,7 +26,9 @@ use rand_chacha::ChaCha8Rng;
 use tch::{Device, Kind, Tensor};
 
 use crate::error::{bad, Result, ResultExt, TrainError};
-use crate::pipeline::{network_image, point_pyramid};
+use crate::pipeline::{
+    lens_window, network_image, point_pyramid, zoom_depth, zoom_image, ZoomWindow,
+};
 
 /// How samples are built.
 #[derive(Debug, Clone, PartialEq)]
@@ -45,6 +47,10 @@ pub struct SampleOptions {
     pub depth_noise_sigma_m: f32,
     /// Fraction of the label depth's pixels masked out (0 = none).
     pub depth_mask_ratio: f32,
+    /// Resample the image (a centred crop or border, see [`lens_window`]) so that its focal
+    /// length at the network's size is this many pixels: the lens the weights were trained
+    /// with, for a camera with another field of view. `None` = the image as it is.
+    pub lens_focal_px: Option<f64>,
     /// With `augment`: the largest zoom of the image (a seeded factor, log-uniform in
     /// `[1 / image_zoom, image_zoom]`, see [`zoom_window`]); 1 = none.
     pub image_zoom: f64,
@@ -59,6 +65,7 @@ impl Default for SampleOptions {
             label_depth: None,
             depth_noise_sigma_m: 0.0,
             depth_mask_ratio: 0.0,
+            lens_focal_px: None,
             image_zoom: 1.0,
         }
     }
@@ -81,19 +88,9 @@ const SALT_FINE_PAIRS: u64 = 3;
 const SALT_DEPTH: u64 = 4;
 const SALT_ZOOM: u64 = 5;
 
-/// A window of the full-resolution image, in its pixels: `x0, y0` the top-left corner (< 0 or
-/// past the image when the window is larger: zooming out), `width, height` its size.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct ZoomWindow {
-    pub x0: i64,
-    pub y0: i64,
-    pub width: u32,
-    pub height: u32,
-}
-
 /// The seeded window of a `width x height` image that an image zoom shows: a factor `z`
 /// log-uniform in `[1 / max_zoom, max_zoom]` (> 1 zooms in: a crop; < 1 zooms out: the image
-/// inside a black border), the window `1 / z` of the image's size at a uniform position that
+/// inside a border of its mean colour), the window `1 / z` of the image's size at a uniform position that
 /// keeps the image inside it or it inside the image. Resizing the window to the network's size
 /// is a camera of `z` times the focal length: the same cloud at other apparent sizes, which the
 /// fixed intrinsics of one benchmark never show (the matches of near misses are off by a zoom).
@@ -123,8 +120,8 @@ pub fn zoom_window(width: u32, height: u32, max_zoom: f64, seed: u64) -> ZoomWin
     }
 }
 
-/// The image, depth and intrinsics seen through `window` (outside the image: black, invalid
-/// depth); the depth is registered to the image (the benchmark loader checks its size).
+/// The image, depth and intrinsics seen through `window` (see [`zoom_image`], [`zoom_depth`]);
+/// the depth is registered to the image (the benchmark loader checks its size).
 fn apply_zoom(
     image: &RgbImage,
     depth: &DepthMap,
@@ -140,34 +137,8 @@ fn apply_zoom(
             image.height()
         )));
     }
-    let mut canvas = RgbImage::new(window.width, window.height);
-    image::imageops::replace(&mut canvas, image, -window.x0, -window.y0);
-    let (dw, dh) = (window.width as usize, window.height as usize);
-    let mut out = vec![0.0f32; dw * dh];
-    for (v, row) in out.chunks_mut(dw).enumerate() {
-        let sv = v as i64 + window.y0;
-        if sv < 0 || sv >= depth.height as i64 {
-            continue;
-        }
-        for (u, d) in row.iter_mut().enumerate() {
-            let su = u as i64 + window.x0;
-            if su >= 0 && su < depth.width as i64 {
-                *d = depth.depth_m[sv as usize * depth.width + su as usize];
-            }
-        }
-    }
-    let zoomed_depth = DepthMap {
-        width: dw,
-        height: dh,
-        depth_m: out,
-    };
-    let k = Intrinsics::new(
-        intrinsics.fx,
-        intrinsics.fy,
-        intrinsics.cx - window.x0 as f64,
-        intrinsics.cy - window.y0 as f64,
-    )?;
-    Ok((canvas, zoomed_depth, k))
+    let (image, k) = zoom_image(image, intrinsics, window)?;
+    Ok((image, zoom_depth(depth, window), k))
 }
 
 /// Nearest-neighbour resize of a depth map (pixel centres aligned, as the image resize).
@@ -243,6 +214,19 @@ fn build(
     device: Device,
 ) -> Result<Sample> {
     let mut sample = bench.load(pair)?;
+    let p = &config.model.patches;
+    if let Some(focal_px) = opts.lens_focal_px {
+        let window = lens_window(
+            sample.image.width(),
+            sample.image.height(),
+            &sample.intrinsics,
+            p.image_width as usize,
+            focal_px,
+        )?;
+        let (image, depth, intrinsics) =
+            apply_zoom(&sample.image, &sample.depth, &sample.intrinsics, window)?;
+        (sample.image, sample.depth, sample.intrinsics) = (image, depth, intrinsics);
+    }
     if opts.augment && opts.image_zoom > 1.0 {
         let window = zoom_window(
             sample.image.width(),
@@ -254,7 +238,6 @@ fn build(
             apply_zoom(&sample.image, &sample.depth, &sample.intrinsics, window)?;
         (sample.image, sample.depth, sample.intrinsics) = (image, depth, intrinsics);
     }
-    let p = &config.model.patches;
     let (w, h) = (p.image_width as usize, p.image_height as usize);
     let depth = if (sample.depth.width, sample.depth.height) == (w, h) {
         sample.depth
@@ -550,7 +533,7 @@ mod tests {
                 depth.depth_m[(pv * w + pu) as usize]
             );
         }
-        // Zoomed out: the border is black and invalid.
+        // Zoomed out: the border has the image's mean colour and invalid depth.
         let out = ZoomWindow {
             x0: -4,
             y0: -2,
@@ -558,7 +541,8 @@ mod tests {
             height: 36,
         };
         let (zi, zd, _) = apply_zoom(&image, &depth, &k, out).unwrap();
-        assert_eq!(zi.get_pixel(1, 1), &image::Rgb([0, 0, 0]));
+        // Mean of u = 0..39 is 19.5, of v = 0..29 is 14.5 (rounded half up).
+        assert_eq!(zi.get_pixel(1, 1), &image::Rgb([20, 15, 7]));
         assert_eq!(zd.depth_m[zd.width + 1], 0.0);
         assert_eq!(zi.get_pixel(4, 2), image.get_pixel(0, 0));
         let mismatched = DepthMap::from_metres(20, 15, vec![1.0; 300]).unwrap();

@@ -63,6 +63,12 @@ pub struct EvalArgs {
     /// paper's].
     #[arg(long, value_parser = crate::positive_px)]
     pub pnp_threshold_px: Option<f64>,
+    /// Resample each query (a centred crop, or a border of its mean colour) so that its focal
+    /// length at the network's size is F pixels: the lens the weights were trained with, for a
+    /// camera with another field of view (the bundled models: 117 px, 585 px at 640 wide, at
+    /// 128x96). The network learns its training camera's scale [default: the image as it is].
+    #[arg(long, value_name = "F", value_parser = crate::positive_px)]
+    pub lens_focal_px: Option<f64>,
     /// Seed of the RANSAC sampler and of the point subsampling.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
@@ -213,6 +219,8 @@ pub struct EvalOptions<'a> {
     pub dump: Option<&'a Path>,
     /// Also score the ground-truth pairs through the same PnP-RANSAC.
     pub oracle: bool,
+    /// Bring each query to this focal length at the network's size, px (`SampleOptions`).
+    pub lens_focal_px: Option<f64>,
 }
 
 /// Evaluates `model` on the split of `bench` that `o` names, with a progress bar.
@@ -224,6 +232,7 @@ pub fn evaluate(model: &Matr, bench: &MatrBenchmark, o: &EvalOptions<'_>) -> Res
         seed,
         dump,
         oracle,
+        lens_focal_px,
     } = *o;
     let start = Instant::now();
     let mut pairs = read_splits(bench, split)?;
@@ -244,6 +253,7 @@ pub fn evaluate(model: &Matr, bench: &MatrBenchmark, o: &EvalOptions<'_>) -> Res
     let device = model.device();
     let options = SampleOptions {
         augment: false,
+        lens_focal_px,
         ..SampleOptions::default()
     };
     let mut metrics = Vec::with_capacity(pairs.len());
@@ -383,6 +393,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
             seed: args.seed,
             dump: args.dump_correspondences.as_deref(),
             oracle: args.oracle,
+            lens_focal_px: args.lens_focal_px,
         },
     )?;
     println!(

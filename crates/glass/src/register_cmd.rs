@@ -18,7 +18,9 @@ use tch::Device;
 
 use crate::pictures::{match_picture, projection_overlay, BAD_MATCH, GOOD_MATCH};
 use crate::BadInput;
-use glass_train::pipeline::{network_image, network_input, pnp_options, register};
+use glass_train::pipeline::{
+    lens_window, network_image, network_input, pnp_options, register, zoom_image,
+};
 
 /// Fewer cloud points than this after voxelisation cannot fill the coarse nodes.
 const MIN_CLOUD_POINTS: usize = 100;
@@ -57,6 +59,12 @@ pub struct RegisterArgs {
     /// paper's].
     #[arg(long, value_parser = crate::positive_px)]
     pub pnp_threshold_px: Option<f64>,
+    /// Resample each query (a centred crop, or a border of its mean colour) so that its focal
+    /// length at the network's size is F pixels: the lens the weights were trained with, for a
+    /// camera with another field of view (the bundled models: 117 px, 585 px at 640 wide, at
+    /// 128x96). The network learns its training camera's scale [default: the image as it is].
+    #[arg(long, value_name = "F", value_parser = crate::positive_px)]
+    pub lens_focal_px: Option<f64>,
     /// Print one JSON line instead of the text report.
     #[arg(long)]
     pub json: bool,
@@ -134,7 +142,21 @@ pub fn run(args: &RegisterArgs) -> Result<()> {
         keep.sort_unstable();
         cloud = keep.into_iter().map(|i| cloud[i]).collect();
     }
-    let (net_image, net_k) = network_image(image.clone(), &k, &config)?;
+    let (net_image, net_k) = match args.lens_focal_px {
+        None => network_image(image.clone(), &k, &config)?,
+        Some(focal_px) => {
+            let window = lens_window(
+                image.width(),
+                image.height(),
+                &k,
+                config.model.patches.image_width as usize,
+                focal_px,
+            )
+            .map_err(|e| bad("--lens-focal-px", &args.intrinsics, e))?;
+            let (zoomed, zoomed_k) = zoom_image(&image, &k, window)?;
+            network_image(zoomed, &zoomed_k, &config)?
+        }
+    };
     let (_, input) = network_input(&net_image, &cloud, &config, Device::Cpu)?;
     let pnp = pnp_options(args.opencv_pnp, args.seed, args.pnp_threshold_px);
     let registration = register(&model, &input, &net_k, &pnp)?;

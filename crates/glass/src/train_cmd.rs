@@ -107,8 +107,8 @@ pub struct TrainArgs {
     #[arg(long)]
     pub no_augment: bool,
     /// Also zoom each training image by a seeded factor in [1/Z, Z] (log-uniform; > 1 a crop,
-    /// < 1 the image in a black border) with its depth and intrinsics: the cloud at apparent
-    /// sizes that one camera never shows. 1 = none; not with --no-augment's runs or
+    /// < 1 the image in a border of its mean colour) with its depth and intrinsics: the cloud at
+    /// apparent sizes that one camera never shows. 1 = none; not with --no-augment's runs or
     /// --label-depth. Give it again with --resume.
     #[arg(long, value_name = "Z", default_value_t = 1.0)]
     pub image_zoom: f64,

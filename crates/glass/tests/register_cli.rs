@@ -56,6 +56,22 @@ fn register_reports_a_pose_or_a_clear_failure_and_rejects_misfits() {
         other => panic!("exit {other:?}: {}", stderr(&out)),
     }
 
+    // The lens option: the query brought to another focal length registers the same way
+    // (a pose or a clear failure); one that needs more than a 4x zoom is bad input.
+    let mut args = base(&k, cloud);
+    args.extend(["--lens-focal-px".to_string(), "130".into()]);
+    let out = glass(&args.iter().map(String::as_str).collect::<Vec<_>>());
+    match out.status.code() {
+        Some(0) => assert!(out_dir.join("matches.png").is_file()),
+        Some(1) => assert!(stderr(&out).contains("no pose"), "{}", stderr(&out)),
+        other => panic!("exit {other:?}: {}", stderr(&out)),
+    }
+    let mut args = base(&k, cloud);
+    args.extend(["--lens-focal-px".to_string(), "5000".into()]);
+    let out = glass(&args.iter().map(String::as_str).collect::<Vec<_>>());
+    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+    assert!(stderr(&out).contains("--lens-focal-px") && stderr(&out).contains("zoom"));
+
     // Inputs that do not fit together: exit 2, one line naming the file.
     let wrong_k = write(&dir.path().join("k_wrong.txt"), "585 585 1320 240\n");
     let args = base(&wrong_k, cloud);
