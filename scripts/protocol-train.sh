@@ -26,7 +26,9 @@
 #   WORK/t-tour-glass-zoom (only when named in RUNS) the model bundled by commit fdd9517
 #                        (t-tour-glass-tight epoch 6) fine-tuned with the image zoom
 #                        (--image-zoom 1.2: each training image zoomed by a seeded factor in
-#                        [1/1.2, 1.2]): --init, the tight config, lr 5e-5 x0.8, seed 7403
+#                        [1/1.2, 1.2], zoomed-out ones in a border of their mean colour; commit
+#                        b1f48a1 ran it with black borders): --init, the tight config, lr 5e-5
+#                        x0.8, seed 7403 (EPOCHS=12 as README reports it)
 #   WORK/t-tour-glass-nozoom (only when named in RUNS) the same start, lr and seed without the
 #                        zoom: the plain recipe on the same steps
 # lr 1e-3 (x0.95 per epoch), validation on 40 pairs of the held-out walk / frames 600-699.
