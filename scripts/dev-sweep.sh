@@ -70,10 +70,17 @@ for z in 0.95 1.05; do
     "$GLASS_TORCH_VENV/bin/python" scripts/analysis/transform_bench.py "$WORK/proto-tour-q5" dev "$OUT/zoom-$z" --zoom "$z"
     DATA="$OUT/zoom-$z" setting "zoom-$z"
 done
+# The zoom-out's border in the image's mean colour or its edge pixels instead of black.
+for fill in mean edge; do
+    rm -rf "$OUT/zoom-0.95-$fill"
+    "$GLASS_TORCH_VENV/bin/python" scripts/analysis/transform_bench.py "$WORK/proto-tour-q5" dev \
+        "$OUT/zoom-0.95-$fill" --zoom 0.95 --fill "$fill"
+    DATA="$OUT/zoom-0.95-$fill" setting "zoom-0.95-$fill"
+done
 "$GLASS_TORCH_VENV/bin/python" scripts/analysis/pick_pose.py native="$OUT/px8-c32.csv" \
     zoom-0.95="$OUT/zoom-0.95.csv" zoom-1.05="$OUT/zoom-1.05.csv"
-# Clouds translated by 30 cm: does the network lean on where the cloud sits in its frame?
-for offset in 0.3,0,0 0,0,0.3; do
+# Clouds translated by 10-30 cm: does the network lean on where the cloud sits in its frame?
+for offset in 0.1,0,0 0.3,0,0 0,0,0.3; do
     rm -rf "$OUT/offset-$offset"
     "$GLASS_TORCH_VENV/bin/python" scripts/analysis/transform_bench.py "$WORK/proto-tour-q5" dev "$OUT/offset-$offset" \
         --offset "$offset"

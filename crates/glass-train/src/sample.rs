@@ -14,7 +14,7 @@ use glass_data::gt::normal_labels::{
 };
 use glass_data::gt::pairs::PixelPointPairs;
 use glass_data::gt::{self, GtConfig, PatchGrid};
-use glass_data::matr::{MatrBenchmark, MatrPair};
+use glass_data::matr::{MatrBenchmark, MatrPair, MatrSample};
 use glass_geometry::{DepthMap, Intrinsics, Se3};
 use glass_model::config::MatrConfig;
 use glass_model::image_backbone::image_tensor;
@@ -141,6 +141,14 @@ fn apply_zoom(
     Ok((image, zoom_depth(depth, window), k))
 }
 
+/// The loaded pair's image, depth and intrinsics replaced by their view through `window`.
+fn zoom_sample(sample: &mut MatrSample, window: ZoomWindow) -> Result<()> {
+    let (image, depth, intrinsics) =
+        apply_zoom(&sample.image, &sample.depth, &sample.intrinsics, window)?;
+    (sample.image, sample.depth, sample.intrinsics) = (image, depth, intrinsics);
+    Ok(())
+}
+
 /// Nearest-neighbour resize of a depth map (pixel centres aligned, as the image resize).
 fn resize_depth_nearest(depth: &DepthMap, width: usize, height: usize) -> DepthMap {
     let mut out = Vec::with_capacity(width * height);
@@ -223,9 +231,7 @@ fn build(
             p.image_width as usize,
             focal_px,
         )?;
-        let (image, depth, intrinsics) =
-            apply_zoom(&sample.image, &sample.depth, &sample.intrinsics, window)?;
-        (sample.image, sample.depth, sample.intrinsics) = (image, depth, intrinsics);
+        zoom_sample(&mut sample, window)?;
     }
     if opts.augment && opts.image_zoom > 1.0 {
         let window = zoom_window(
@@ -234,9 +240,7 @@ fn build(
             opts.image_zoom,
             sub_seed(seed, SALT_ZOOM),
         );
-        let (image, depth, intrinsics) =
-            apply_zoom(&sample.image, &sample.depth, &sample.intrinsics, window)?;
-        (sample.image, sample.depth, sample.intrinsics) = (image, depth, intrinsics);
+        zoom_sample(&mut sample, window)?;
     }
     let (w, h) = (p.image_width as usize, p.image_height as usize);
     let depth = if (sample.depth.width, sample.depth.height) == (w, h) {

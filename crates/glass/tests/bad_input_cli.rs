@@ -507,6 +507,13 @@ fn register_info_demo_and_convert_reject_bad_files() {
         register_fails(a, 2, &["--pnp-threshold-px", &format!("'{bad_px}'")]);
     }
 
+    // Lens focal lengths: zero, negative, not a number (eval takes the same parser).
+    for bad_px in ["0", "-117", "wide"] {
+        let mut a = base(&image_s, &cloud_s, &k, &weights);
+        a.push(format!("--lens-focal-px={bad_px}"));
+        register_fails(a, 2, &["--lens-focal-px", &format!("'{bad_px}'")]);
+    }
+
     // Weights: missing, a folder, random bytes, tensors that do not fit the embedded config;
     // the same files through info and the demo.
     for (bad, needle) in bad_weights(d) {

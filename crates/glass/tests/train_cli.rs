@@ -401,6 +401,23 @@ fn train_bad_input_exits_2_with_one_line() {
         ],
         "--image-zoom 3",
     );
+    assert_bad_input(
+        &[
+            "train",
+            "--config",
+            "tiny-glass",
+            "--data",
+            data_s,
+            "--out",
+            run_s,
+            "--force",
+            "--image-zoom",
+            "1.2",
+            "--label-depth",
+            data_s,
+        ],
+        "--image-zoom and --label-depth",
+    );
     // A config without neighbour limits.
     assert_bad_input(
         &[
