@@ -324,6 +324,13 @@ impl PatchConfig {
         )
     }
 
+    /// `(rows, cols)` of the image backbone's coarsest map, where LGE predicts the image normals
+    /// (three stride-2 stages: H/8 x W/8; 60x80 for the paper, 12x16 at 128x96). The patch grid
+    /// is resized from it and need not have its size.
+    pub fn coarse_map(&self) -> (i64, i64) {
+        (self.image_height / 8, self.image_width / 8)
+    }
+
     /// Total number of image nodes over all levels (1008 for the paper).
     pub fn num_image_nodes(&self) -> i64 {
         (0..self.num_levels)

@@ -335,6 +335,22 @@ impl Matr {
         self.config.loss = loss;
     }
 
+    /// Replaces the patch geometry (image size, grid, pixel stride, points per patch): no weight
+    /// depends on it except through the number of levels, which must stay. A fine-tune at
+    /// another image size or a finer pixel stride starts from weights trained with the old one.
+    pub fn set_patch_geometry(&mut self, patches: crate::config::PatchConfig) -> Result<()> {
+        let levels = self.config.model.patches.num_levels;
+        if patches.num_levels != levels {
+            return Err(input_err(format!(
+                "model.patches.num_levels {} is not the weights' {levels} (the feature pyramid has \
+                 a layer per level)",
+                patches.num_levels
+            )));
+        }
+        self.config.model.patches = patches;
+        Ok(())
+    }
+
     /// The weights.
     pub fn var_store(&self) -> &VarStore {
         &self.vs

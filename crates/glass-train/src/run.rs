@@ -478,18 +478,26 @@ fn start(o: &TrainOptions, config: &MatrConfig, in_use: bool) -> Result<Start> {
 }
 
 /// The model of `--init`, whose embedded `model` section must be the run's (weights of another
-/// architecture would not fit, or would fit and mean something else); its matching and loss
-/// settings become the run's, since no weight depends on them.
+/// architecture would not fit, or would fit and mean something else) up to the patch geometry:
+/// image size, grid and pixel stride hold no weights (the number of levels must stay). The
+/// run's patch geometry, matching and loss settings become the model's.
 fn load_init(config: &MatrConfig, path: &Path, device: Device) -> Result<Matr> {
     let mut model = checkpoint::load(path, device)?;
-    if model.config().model != config.model {
+    let mut same_weights = config.model.clone();
+    same_weights.patches = model.config().model.patches.clone();
+    same_weights.patches.num_levels = config.model.patches.num_levels;
+    if model.config().model != same_weights {
         return Err(bad(format!(
-            "--init {}: made with another model section than the run's config (its config is \
-             embedded: `glass info --weights {}` shows it)",
+            "--init {}: made with another model section than the run's config (only \
+             model.patches' sizes and stride may differ; its config is embedded: `glass info \
+             --weights {}` shows it)",
             path.display(),
             path.display()
         )));
     }
+    model
+        .set_patch_geometry(config.model.patches.clone())
+        .map_err(|e| bad(format!("--init {}: {e}", path.display())))?;
     model.set_matching(config.matching.clone());
     model.set_loss(config.loss.clone());
     Ok(model)

@@ -383,7 +383,7 @@ fn build(
     })
 }
 
-/// GLASS's pseudo-normal labels on the coarse grid, from the sensor depth (already at the
+/// GLASS's pseudo-normal labels on the backbone's coarse map (H/8 x W/8), from the sensor depth (already at the
 /// network's size) or the external label depth, after the optional perturbations.
 #[allow(clippy::too_many_arguments)]
 fn normal_labels(
@@ -421,12 +421,14 @@ fn normal_labels(
             sub_seed(seed, SALT_DEPTH),
         )?;
     }
-    let p = &config.model.patches;
-    let (gh, gw) = (p.coarse_height as usize, p.coarse_width as usize);
+    // At the resolution the normals are predicted at (the paper's L_N: every position of F_I),
+    // which is the patch grid's only when the grid is H/8 x W/8.
+    let (mh, mw) = config.model.patches.coarse_map();
+    let (gh, gw) = (mh as usize, mw as usize);
     let labels = image_normal_labels(&label_depth, intrinsics, opts.label_method, gh, gw)?;
     if labels.normals.len() != gh * gw {
         return Err(TrainError::Failed(format!(
-            "normal labels of {} cells for a {gh}x{gw} grid",
+            "normal labels of {} cells for a {gh}x{gw} map",
             labels.normals.len()
         )));
     }

@@ -83,6 +83,11 @@ pub struct EvalArgs {
     /// give PnP-RANSAC more correspondences.
     #[arg(long)]
     pub coarse_correspondences: Option<i64>,
+    /// Pixel stride inside an image patch for fine matching (`model.patches.stride`; default: the
+    /// weights' config, 2 in every preset). 1 offers every pixel of a patch as a match candidate
+    /// (4x the candidates of 2); no weight depends on it.
+    #[arg(long)]
+    pub patch_stride: Option<i64>,
     /// Rounds of pose-guided re-matching after PnP-RANSAC (`matching.guided`: every point
     /// paired with its most similar pixel near its projection under the last pose, then
     /// PnP-RANSAC again); 0 turns it off [default: the weights' config].
@@ -373,6 +378,14 @@ pub fn run(args: &EvalArgs) -> Result<()> {
         let mut matching = model.config().matching.clone();
         matching.coarse.num_correspondences = n;
         model.set_matching(matching);
+    }
+    if let Some(stride) = args.patch_stride {
+        let mut config = model.config().clone();
+        config.model.patches.stride = stride;
+        config
+            .validate()
+            .and_then(|()| model.set_patch_geometry(config.model.patches))
+            .map_err(|e| BadInput(format!("--patch-stride {stride}: {e}")))?;
     }
     if let Some(matching) = guided_override(model.config().matching.clone(), args)? {
         model.set_matching(matching);

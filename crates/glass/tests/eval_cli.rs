@@ -177,6 +177,42 @@ fn eval_prints_the_tables_and_writes_the_reports() {
     assert_eq!(zero.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&zero.stderr).contains("--coarse-correspondences 0"));
 
+    // Fine matching at pixel stride 1: the config's stride 2 offers only even pixels of the
+    // 8x8 patches, stride 1 all of them; 3 does not divide a patch.
+    let parities = |d: &std::path::Path| -> Vec<bool> {
+        std::fs::read_to_string(d.join("pair_00000.csv"))
+            .unwrap()
+            .lines()
+            .skip(1)
+            .map(|l| {
+                let mut f = l.split(',').map(|x| x.parse::<i64>().unwrap());
+                (f.next().unwrap() % 2 == 1) || (f.next().unwrap() % 2 == 1)
+            })
+            .collect()
+    };
+    assert!(
+        !parities(&dump).iter().any(|&odd| odd),
+        "stride 2 matched an odd pixel"
+    );
+    let dump_s1 = dir.path().join("matches-stride1");
+    ok(&eval_with(&[
+        "--split",
+        "test",
+        "--max-pairs",
+        "1",
+        "--patch-stride",
+        "1",
+        "--dump-correspondences",
+        dump_s1.to_str().unwrap(),
+    ]));
+    assert!(
+        parities(&dump_s1).iter().any(|&odd| odd),
+        "stride 1 matched no odd pixel"
+    );
+    let three = eval_with(&["--patch-stride", "3"]);
+    assert_eq!(three.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&three.stderr).contains("--patch-stride 3"));
+
     // Pose-guided re-matching runs (its pairing: the unit test in glass-train's guided.rs);
     // bad settings are bad input.
     let guided_csv = dir.path().join("guided.csv");

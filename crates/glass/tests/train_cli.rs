@@ -7,8 +7,8 @@
 //!   samples built in the loop (`--prefetch 0`) instead of by the worker thread;
 //! - the label options (--depth-noise/--depth-mask, --label-depth, --labels paper) change the
 //!   normal loss and nothing else; --image-zoom changes the coarse and fine losses, repeatably;
-//! - `--init` starts a fresh run from a checkpoint's weights exactly (and refuses another
-//!   config's weights or a resumed run);
+//! - `--init` starts a fresh run from a checkpoint's weights exactly, also at another image size
+//!   and pixel stride (and refuses another config's weights, other patch levels or a resumed run);
 //! - a non-finite loss stops with exit code 1 and keeps the last epoch's files;
 //! - bad input exits with code 2 and one line.
 //!
@@ -315,6 +315,29 @@ fn train_resume_gives_the_losses_and_weights_of_a_straight_run() {
         glass_model::checkpoint::load(&tight_run.join("last.safetensors"), tch::Device::Cpu)
             .unwrap();
     assert_eq!(tuned.config().loss, tight.loss);
+    // Another patch geometry holds no other weights: twice the image with the same 12x16 grid
+    // (LGE's normals and their labels on the backbone's 24x32 map) at pixel stride 1 is
+    // accepted, trained, and carried by the run's checkpoints.
+    let mut big = model.config().clone();
+    big.model.patches.image_height *= 2;
+    big.model.patches.image_width *= 2;
+    big.model.patches.stride = 1;
+    let big_toml = dir.path().join("big.toml");
+    std::fs::write(&big_toml, big.to_toml_string()).unwrap();
+    let big_run = dir.path().join("big-init");
+    let big_args = ["--init", epoch1_s, "--config", big_toml.to_str().unwrap()];
+    train(&big_run, "1", &[&big_args[..], &["--keep-epochs"]].concat());
+    assert_same_tensors(&big_run.join("epoch-000.safetensors"), &epoch1);
+    let row = &log_rows(&big_run)[0];
+    assert!(
+        row.split(',')
+            .skip(3)
+            .all(|x| x.parse::<f64>().unwrap().is_finite()),
+        "{row}"
+    );
+    let big_model =
+        glass_model::checkpoint::load(&big_run.join("last.safetensors"), tch::Device::Cpu).unwrap();
+    assert_eq!(big_model.config().model.patches, big.model.patches);
     let other = dir.path().join("other");
     let common = [
         "train",
@@ -328,6 +351,19 @@ fn train_resume_gives_the_losses_and_weights_of_a_straight_run() {
     let mut another_config = common.to_vec();
     another_config.extend(["--out", other.to_str().unwrap(), "--config", "tiny"]);
     assert_bad_input(&another_config, "another model section");
+    // The number of patch levels is not geometry: the feature pyramid has a layer per level.
+    let mut fewer_levels = model.config().clone();
+    fewer_levels.model.patches.num_levels -= 1;
+    let fewer_toml = dir.path().join("fewer-levels.toml");
+    std::fs::write(&fewer_toml, fewer_levels.to_toml_string()).unwrap();
+    let mut fewer = common.to_vec();
+    fewer.extend([
+        "--out",
+        other.to_str().unwrap(),
+        "--config",
+        fewer_toml.to_str().unwrap(),
+    ]);
+    assert_bad_input(&fewer, "another model section");
     let mut with_resume = common.to_vec();
     with_resume.extend(["--out", from_init.to_str().unwrap(), "--resume"]);
     assert_bad_input(&with_resume, "--init and --resume");

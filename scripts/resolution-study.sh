@@ -1,0 +1,52 @@
+#!/usr/bin/env bash
+# Finer pixels for fine matching (scripts/protocol-train.sh, runs t-tour-glass-s1: pixel stride 1
+# in the image patches, and t-tour-glass-256: a 256x192 network image; t-tour-glass-nozoom is
+# the plain recipe of t-tour-glass-s1 on the same steps) on the development split (200 queries
+# of the held-out walk that are not test images, scripts/analysis/dev_split.py): each kept
+# epoch's RR, IR and FMR at the network's pixel stride and at stride 1 (`glass eval
+# --patch-stride 1`), the 256x192 run also at a 16 px PnP threshold (the 8 px of 128x96 in
+# angle), beside the start (the bundled model's file at commit fdd9517) at both strides.
+# Data: scripts/protocol-data.sh (SETS=tour is enough).
+#   bash scripts/resolution-study.sh [WORK_DIR] [EPOCHS]    (default runs/, epochs "3 6 9 12")
+# Writes WORK/resolution-study/<run>-<epoch>-<setting>.{txt,csv}, prints a line per run and epoch.
+set -euo pipefail
+ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+cd "$ROOT"
+source scripts/env.sh
+glass_need_release_binary
+WORK="${1:-runs}"
+EPOCHS="${2:-3 6 9 12}"
+OUT="$WORK/resolution-study"
+mkdir -p "$OUT"
+"$GLASS_TORCH_VENV/bin/python" scripts/analysis/dev_split.py "$WORK/proto-tour-q5" "$WORK/proto-tour" --pairs 200
+start="$WORK/t-tour-glass-tight-epoch-006.safetensors"
+if [ ! -f "$start" ]; then
+    git show fdd9517:crates/glass/assets/demo-tiny-glass.safetensors > "$start.tmp"
+    mv "$start.tmp" "$start"
+fi
+metric() { # REPORT NAME: the Mean column of that row
+    grep -E "$2" "$1" | awk -F'|' '{print $(NF-1)}' | tr -d ' '
+}
+score() { # NAME WEIGHTS SETTING [EVAL ARGS...]: RR / IR / FMR on the dev split
+    local name="$1" weights="$2" setting="$3" report
+    shift 3
+    report="$OUT/$name-$setting.txt"
+    "$GLASS" eval --weights "$weights" --data "$WORK/proto-tour-q5" --split dev --threads 1 \
+        --pairs-csv "$OUT/$name-$setting.csv" "$@" > "$report" 2>&1
+    printf '%-26s %-10s RR %s / IR %s / FMR %s\n' "$name" "$setting" \
+        "$(metric "$report" 'Registration Recall')" "$(metric "$report" 'Inlier Ratio')" \
+        "$(metric "$report" 'Feature Matching')"
+}
+score start "$start" own
+score start "$start" stride1 --patch-stride 1
+for run in t-tour-glass-nozoom t-tour-glass-s1 t-tour-glass-256; do
+    for epoch in $EPOCHS; do
+        weights="$WORK/$run/$(printf 'epoch-%03d.safetensors' "$epoch")"
+        [ -f "$weights" ] || continue
+        score "$run-$epoch" "$weights" own
+        case "$run" in
+            t-tour-glass-nozoom) score "$run-$epoch" "$weights" stride1 --patch-stride 1 ;;
+            t-tour-glass-256) score "$run-$epoch" "$weights" pnp16px --pnp-threshold-px 16 ;;
+        esac
+    done
+done
