@@ -1,11 +1,12 @@
 #!/usr/bin/env bash
-# Finer pixels for fine matching (scripts/protocol-train.sh, runs t-tour-glass-s1: pixel stride 1
-# in the image patches, and t-tour-glass-256: a 256x192 network image; t-tour-glass-nozoom is
-# the plain recipe of t-tour-glass-s1 on the same steps) on the development split (200 queries
-# of the held-out walk that are not test images, scripts/analysis/dev_split.py): each kept
-# epoch's RR, IR and FMR at the network's pixel stride and at stride 1 (`glass eval
-# --patch-stride 1`), the 256x192 run also at a 16 px PnP threshold (the 8 px of 128x96 in
-# angle), beside the start (the bundled model's file at commit fdd9517) at both strides.
+# Finer pixels for fine matching (scripts/protocol-train.sh: t-tour-glass-s1 at pixel stride 1
+# in the image patches; t-tour-glass-256 and t-tour-glass-256-lr4 at a 256x192 network image,
+# lr 2e-4 and 4e-4; t-tour-glass-nozoom is t-tour-glass-s1's plain recipe on the same steps) on
+# the development split (200 queries of the held-out walk that are not test images,
+# scripts/analysis/dev_split.py): each kept epoch's RR, IR and FMR at the network's own pixel
+# stride, the plain run also at stride 1 (`glass eval --patch-stride 1`), the 256x192 runs also
+# at a 16 px PnP threshold (the 8 px of 128x96 in angle), beside the start (the bundled model's
+# file at commit fdd9517) at both strides.
 # Data: scripts/protocol-data.sh (SETS=tour is enough).
 #   bash scripts/resolution-study.sh [WORK_DIR] [EPOCHS]    (default runs/, epochs "3 6 9 12")
 # Writes WORK/resolution-study/<run>-<epoch>-<setting>.{txt,csv}, prints a line per run and epoch.
@@ -39,14 +40,14 @@ score() { # NAME WEIGHTS SETTING [EVAL ARGS...]: RR / IR / FMR on the dev split
 }
 score start "$start" own
 score start "$start" stride1 --patch-stride 1
-for run in t-tour-glass-nozoom t-tour-glass-s1 t-tour-glass-256; do
+for run in t-tour-glass-nozoom t-tour-glass-s1 t-tour-glass-256 t-tour-glass-256-lr4; do
     for epoch in $EPOCHS; do
         weights="$WORK/$run/$(printf 'epoch-%03d.safetensors' "$epoch")"
         [ -f "$weights" ] || continue
         score "$run-$epoch" "$weights" own
         case "$run" in
             t-tour-glass-nozoom) score "$run-$epoch" "$weights" stride1 --patch-stride 1 ;;
-            t-tour-glass-256) score "$run-$epoch" "$weights" pnp16px --pnp-threshold-px 16 ;;
+            t-tour-glass-256*) score "$run-$epoch" "$weights" pnp16px --pnp-threshold-px 16 ;;
         esac
     done
 done
