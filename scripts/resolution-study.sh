@@ -6,7 +6,9 @@
 # scripts/analysis/dev_split.py): each kept epoch's RR, IR and FMR at the network's own pixel
 # stride, the plain run also at stride 1 (`glass eval --patch-stride 1`), the 256x192 runs also
 # at a 16 px PnP threshold (the 8 px of 128x96 in angle), beside the start (the bundled model's
-# file at commit fdd9517) at both strides.
+# file at commit fdd9517) at both strides and at stride 1 with other PnP thresholds and coarse
+# pairs. Epoch 0 of a run is its start in the run's config ("0" in EPOCHS: the bundled weights
+# at 256x192 without training).
 # Data: scripts/protocol-data.sh (SETS=tour is enough).
 #   bash scripts/resolution-study.sh [WORK_DIR] [EPOCHS]    (default runs/, epochs "3 6 9 12")
 # Writes WORK/resolution-study/<run>-<epoch>-<setting>.{txt,csv}, prints a line per run and epoch.
@@ -40,6 +42,8 @@ score() { # NAME WEIGHTS SETTING [EVAL ARGS...]: RR / IR / FMR on the dev split
 }
 score start "$start" own
 score start "$start" stride1 --patch-stride 1
+for px in 6 12; do score start "$start" "stride1-px$px" --patch-stride 1 --pnp-threshold-px "$px"; done
+score start "$start" stride1-c64 --patch-stride 1 --coarse-correspondences 64
 for run in t-tour-glass-nozoom t-tour-glass-s1 t-tour-glass-256 t-tour-glass-256-lr4; do
     for epoch in $EPOCHS; do
         weights="$WORK/$run/$(printf 'epoch-%03d.safetensors' "$epoch")"
