@@ -40,6 +40,9 @@
 #                        (configs/demo-tiny-glass-256.toml, the same 12x16 patch grid): the
 #                        image backbone relearns the scale, lr 2e-4 x0.9, seed 7404
 #   WORK/t-tour-glass-256-lr4 (only when named in RUNS) the same at lr 4e-4 x0.9, seed 7405
+#   WORK/t-tour-glass-rot (only when named in RUNS) t-tour-glass-nozoom's start, config, lr and
+#                        seed with 3x the cloud perturbation (--augment-scale 0.3: rotations up
+#                        to 31 deg about the centroid): t-tour-glass-nozoom is its plain recipe
 # lr 1e-3 (x0.95 per epoch), validation on 40 pairs of the held-out walk / frames 600-699.
 #   bash scripts/protocol-train.sh [WORK_DIR] [EPOCHS]    (default runs/, 60 epochs or $EPOCHS; reruns resume)
 #   RUNS="t-tour-glass t-tour-matr" bash scripts/protocol-train.sh    (only those runs)
@@ -104,7 +107,7 @@ LR=1.2e-4 INIT="$tour25" train t-tour-glass-plain demo-tiny-glass proto-tour-q5 
 # The synthetic model as commit fdd9517 bundled it (t-tour-glass-tight epoch 6).
 tight6="$WORK/t-tour-glass-tight-epoch-006.safetensors"
 for run in t-tour-glass-zoom t-tour-glass-nozoom t-tour-glass-s1 t-tour-glass-256 \
-    t-tour-glass-256-lr4; do
+    t-tour-glass-256-lr4 t-tour-glass-rot; do
     from_git "$run" fdd9517 crates/glass/assets/demo-tiny-glass.safetensors "$tight6"
 done
 LR=5e-5 INIT="$tight6" train t-tour-glass-zoom demo-tiny-glass-tight proto-tour-q5 \
@@ -117,4 +120,6 @@ LR=2e-4 INIT="$tight6" train t-tour-glass-256 demo-tiny-glass-256 proto-tour-q5 
     --epoch-pairs 1500 --lr-decay 0.9 --seed 7404 &
 LR=4e-4 INIT="$tight6" train t-tour-glass-256-lr4 demo-tiny-glass-256 proto-tour-q5 \
     --epoch-pairs 1500 --lr-decay 0.9 --seed 7405 &
+LR=5e-5 INIT="$tight6" train t-tour-glass-rot demo-tiny-glass-tight proto-tour-q5 \
+    --epoch-pairs 1500 --lr-decay 0.8 --seed 7403 --augment-scale 0.3 &
 wait

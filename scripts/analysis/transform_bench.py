@@ -8,6 +8,9 @@ network's matches depend on.
     --pose-csv F      each pair's cloud moved into the camera frame of the pose that
                       `glass eval --pairs-csv F` estimated for it (its cloud_to_camera column;
                       pairs without a pose stay put): a second pass starting at the first pose
+    --rotate DEG      every cloud rotated by DEG degrees about its centroid, each about its own
+                      random axis (seeded by --seed and the pair's index): the same scene in a
+                      cloud frame that no longer shares the camera's orientation
     --zoom Z          every image and depth map zoomed by Z about the image centre (Z > 1 a
                       crop, Z < 1 the image inside a black border; bilinear colour, nearest depth,
                       the same size), the intrinsics with them (f Z, c about the centre): the
@@ -19,7 +22,8 @@ the clouds are written per pair (linked with --zoom). Then
 with the cloud its RR is that of the composed pose.
 
     ~/.cache/glass/torch-2.13.0/bin/python scripts/analysis/transform_bench.py BENCH SPLIT OUT \\
-        (--offset X,Y,Z | --pose-csv PAIRS.csv | --zoom Z)      (a Python with numpy)
+        (--offset X,Y,Z | --pose-csv PAIRS.csv | --rotate DEG [--seed S] | --zoom Z)
+        (a Python with numpy)
 """
 
 import argparse
@@ -130,6 +134,21 @@ def pose_of_row(row):
     return t
 
 
+def rotation_about_centroid(bench, pair, degrees, seed, index):
+    """The 4x4 rotation by `degrees` about a random axis (seeded by `seed` and `index`) through
+    the centroid of the pair's cloud."""
+    axis = np.random.default_rng([seed, index]).normal(size=3)
+    axis /= np.linalg.norm(axis)
+    a = np.radians(degrees)
+    k = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+    r = np.eye(3) + np.sin(a) * k + (1 - np.cos(a)) * k @ k
+    centroid = np.load(os.path.join(bench, "data", pair["cloud_file"])).mean(axis=0)
+    move = np.eye(4)
+    move[:3, :3] = r
+    move[:3, 3] = centroid - r @ centroid
+    return move
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("bench")
@@ -138,7 +157,9 @@ def main():
     how = ap.add_mutually_exclusive_group(required=True)
     how.add_argument("--offset")
     how.add_argument("--pose-csv")
+    how.add_argument("--rotate", type=float)
     how.add_argument("--zoom", type=float)
+    ap.add_argument("--seed", type=int, default=0, help="with --rotate: the seed of the axes")
     ap.add_argument("--fill", choices=("black", "mean", "edge"), default="black",
                     help="with --zoom below 1: what the border around the image shows")
     args = ap.parse_args()
@@ -157,6 +178,8 @@ def main():
         moves = [np.eye(4) for _ in pairs]
         for m in moves:
             m[:3, 3] = offset
+    elif args.rotate is not None:
+        moves = [rotation_about_centroid(args.bench, p, args.rotate, args.seed, i) for i, p in enumerate(pairs)]
     else:
         with open(args.pose_csv) as f:
             rows = list(csv.DictReader(f))

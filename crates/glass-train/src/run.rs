@@ -348,6 +348,12 @@ fn check_options(o: &TrainOptions) -> Result<()> {
             s.image_zoom
         )));
     }
+    if !(0.0..=1.0).contains(&s.augment_scale) {
+        return Err(bad(format!(
+            "--augment-scale {}: must be in [0, 1] (0.1 = 2D3D-MATR's)",
+            s.augment_scale
+        )));
+    }
     if s.image_zoom > 1.0 && s.label_depth.is_some() {
         return Err(bad(
             "--image-zoom and --label-depth together: the label depth is not zoomed with the image",

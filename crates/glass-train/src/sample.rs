@@ -54,6 +54,10 @@ pub struct SampleOptions {
     /// With `augment`: the largest zoom of the image (a seeded factor, log-uniform in
     /// `[1 / image_zoom, image_zoom]`, see [`zoom_window`]); 1 = none.
     pub image_zoom: f64,
+    /// With `augment`: the size of the cloud's rigid perturbation ([`AugmentConfig::scale`]:
+    /// rotations up to `scale * pi / sqrt 3` rad, translations of sigma `scale / sqrt 3` m;
+    /// 2D3D-MATR's 0.1).
+    pub augment_scale: f64,
 }
 
 impl Default for SampleOptions {
@@ -67,6 +71,7 @@ impl Default for SampleOptions {
             depth_mask_ratio: 0.0,
             lens_focal_px: None,
             image_zoom: 1.0,
+            augment_scale: AugmentConfig::default().scale,
         }
     }
 }
@@ -265,7 +270,10 @@ fn build(
         let augmented = augment_cloud(
             &cloud,
             &cloud_to_camera,
-            &AugmentConfig::default(),
+            &AugmentConfig {
+                scale: opts.augment_scale,
+                ..AugmentConfig::default()
+            },
             sub_seed(seed, SALT_AUGMENT),
         )?;
         cloud = augmented.points;

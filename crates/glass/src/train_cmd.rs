@@ -112,6 +112,12 @@ pub struct TrainArgs {
     /// --label-depth. Give it again with --resume.
     #[arg(long, value_name = "Z", default_value_t = 1.0)]
     pub image_zoom: f64,
+    /// Size of the training clouds' rigid perturbation about their centroid: rotations up to
+    /// S * 180 / sqrt 3 degrees about a random axis, translations of sigma S / sqrt 3 m per axis
+    /// (2D3D-MATR's 0.1: up to 10.4 degrees, 5.8 cm). Larger values teach clouds whose frame
+    /// is turned further from the camera's. In [0, 1]; give it again with --resume.
+    #[arg(long, value_name = "S", default_value_t = 0.1)]
+    pub augment_scale: f64,
     /// Also keep each epoch's weights as RUN_DIR/epoch-NNN.safetensors (a copy of that epoch's
     /// last.safetensors; epoch-000 holds the initial weights of a fresh run), to compare runs at
     /// the same epoch.
@@ -305,6 +311,7 @@ pub fn run(args: &TrainArgs) -> Result<()> {
             depth_noise_sigma_m: args.depth_noise,
             depth_mask_ratio: args.depth_mask,
             image_zoom: args.image_zoom,
+            augment_scale: args.augment_scale,
             ..SampleOptions::default()
         },
         keep_epochs: args.keep_epochs,

@@ -6,7 +6,8 @@
 //!   final weights and optimiser moments (tensor for tensor, exactly); so do 2 epochs with the
 //!   samples built in the loop (`--prefetch 0`) instead of by the worker thread;
 //! - the label options (--depth-noise/--depth-mask, --label-depth, --labels paper) change the
-//!   normal loss and nothing else; --image-zoom changes the coarse and fine losses, repeatably;
+//!   normal loss and nothing else; --image-zoom and --augment-scale change the coarse and fine
+//!   losses, repeatably;
 //! - `--init` starts a fresh run from a checkpoint's weights exactly, also at another image size
 //!   and pixel stride (and refuses another config's weights, other patch levels or a resumed run);
 //! - a non-finite loss stops with exit code 1 and keeps the last epoch's files;
@@ -265,6 +266,14 @@ fn train_resume_gives_the_losses_and_weights_of_a_straight_run() {
         "zoomed: other coarse and fine losses"
     );
     assert_eq!(first_row("zoomed-again", &["--image-zoom", "1.3"]), zoomed);
+    // A larger cloud perturbation turns the cloud further: other losses, repeatably.
+    let turned = first_row("turned", &["--augment-scale", "0.5"]);
+    assert_ne!(
+        turned[1..3],
+        sensor[1..3],
+        "turned: other coarse and fine losses"
+    );
+    assert_eq!(first_row("turned-again", &["--augment-scale", "0.5"]), turned);
     eprintln!("loss, coarse, fine, normal, consistency: sensor {sensor:?}, perturbed {perturbed:?}, plane {plane:?}, paper {paper:?}");
     for (name, row) in [
         ("perturbed", &perturbed),
@@ -436,6 +445,21 @@ fn train_bad_input_exits_2_with_one_line() {
             "3",
         ],
         "--image-zoom 3",
+    );
+    assert_bad_input(
+        &[
+            "train",
+            "--config",
+            "tiny-glass",
+            "--data",
+            data_s,
+            "--out",
+            run_s,
+            "--force",
+            "--augment-scale",
+            "1.5",
+        ],
+        "--augment-scale 1.5",
     );
     assert_bad_input(
         &[
