@@ -434,6 +434,64 @@ pub fn register_matches(
     })
 }
 
+/// Registers `cloud` `(N, 3)` (m, cloud frame) to `image` (at the network's size) with the
+/// cloud first moved into the camera frame of `cloud_to_camera_guess`, then the answer taken
+/// back: matched points in the cloud frame again, the pose `found * guess`. The network's
+/// matches depend on how the cloud's frame is turned against the camera's (it is trained on
+/// clouds within 10 degrees of their own camera's frame), so a pose guess, or a first pass's
+/// pose, puts the cloud where the network matches it. Coarse patch pairs are those of the
+/// moved cloud's nodes.
+pub fn register_from_guess(
+    model: &Matr,
+    image: &RgbImage,
+    cloud: &[[f32; 3]],
+    cloud_to_camera_guess: &Se3,
+    intrinsics: &Intrinsics,
+    pnp: &PnpRansacOptions,
+) -> Result<Registration> {
+    let moved = cloud_to_camera_guess.apply_points(cloud);
+    let (_, input) = network_input(image, &moved, model.config(), model.device())?;
+    let mut registration = tch::no_grad(|| register(model, &input, intrinsics, pnp))?;
+    let camera_to_cloud = cloud_to_camera_guess.inverse();
+    let c = &mut registration.correspondences;
+    c.points_m = camera_to_cloud.apply_points(&c.points_m);
+    if let Ok(found) = &mut registration.pose {
+        found.cloud_to_camera = found.cloud_to_camera * *cloud_to_camera_guess;
+    }
+    Ok(registration)
+}
+
+/// `passes - 1` further registrations of `cloud` to `image`, each from the last pose
+/// ([`register_from_guess`]), after `first`; a pass that finds no pose ends it with the last
+/// one. Seconds add up over the passes; the patch pairs stay the first pass's (those of the
+/// cloud's own nodes, which PIR's ground truth is built on).
+pub fn register_again(
+    model: &Matr,
+    first: Registration,
+    passes: usize,
+    image: &RgbImage,
+    cloud: &[[f32; 3]],
+    intrinsics: &Intrinsics,
+    pnp: &PnpRansacOptions,
+) -> Result<Registration> {
+    let mut last = first;
+    for _ in 1..passes {
+        let Ok(pose) = &last.pose else { break };
+        let again =
+            register_from_guess(model, image, cloud, &pose.cloud_to_camera, intrinsics, pnp)?;
+        if again.pose.is_err() {
+            break;
+        }
+        last = Registration {
+            patch_pairs: std::mem::take(&mut last.patch_pairs),
+            network_s: last.network_s + again.network_s,
+            pnp_s: last.pnp_s + again.pnp_s,
+            ..again
+        };
+    }
+    Ok(last)
+}
+
 /// PnP-RANSAC settings of the commands: ours (Lambda Twist, SPRT, local optimisation) or, with
 /// `opencv`, the paper's `cv2.solvePnPRansac` call; seeded. The reprojection threshold is the
 /// paper's 8 px unless `threshold_px` (pixels of the network image) overrides it: 8 px stays

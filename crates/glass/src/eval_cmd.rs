@@ -20,7 +20,8 @@ use indicatif::{ProgressBar, ProgressStyle};
 use crate::pictures::truth_match_picture;
 use crate::BadInput;
 use glass_train::pipeline::{
-    evaluate_sample, oracle_metrics, pnp_options, Registration, SampleEvaluation,
+    evaluate_sample, oracle_metrics, pair_metrics, patch_overlaps, pnp_options, register_again,
+    PairTruth, Registration, SampleEvaluation,
 };
 use glass_train::sample::{build_sample, SampleOptions};
 
@@ -106,6 +107,12 @@ pub struct EvalArgs {
     /// failure), printed beside the model's scores and in the JSON as `oracle`.
     #[arg(long)]
     pub oracle: bool,
+    /// Registrations per pair: after the first, the cloud is moved into the camera frame of the
+    /// last pose and matched again (the network matches best in a cloud frame turned like the
+    /// camera's; a pass without a pose keeps the last one). PIR stays the first pass's
+    /// [default: 1]
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..=10))]
+    pub passes: u64,
 }
 
 /// The evaluation of one split.
@@ -226,6 +233,8 @@ pub struct EvalOptions<'a> {
     pub oracle: bool,
     /// Bring each query to this focal length at the network's size, px (`SampleOptions`).
     pub lens_focal_px: Option<f64>,
+    /// Registrations per pair, each after the first from the last pose (`register_again`).
+    pub passes: usize,
 }
 
 /// Evaluates `model` on the split of `bench` that `o` names, with a progress bar.
@@ -238,6 +247,7 @@ pub fn evaluate(model: &Matr, bench: &MatrBenchmark, o: &EvalOptions<'_>) -> Res
         dump,
         oracle,
         lens_focal_px,
+        passes,
     } = *o;
     let start = Instant::now();
     let mut pairs = read_splits(bench, split)?;
@@ -269,11 +279,34 @@ pub fn evaluate(model: &Matr, bench: &MatrBenchmark, o: &EvalOptions<'_>) -> Res
     for (i, pair) in pairs.iter().enumerate() {
         let sample = build_sample(bench, pair, model.config(), &options, seed, device)?;
         let SampleEvaluation {
-            registration,
-            metrics: m,
+            mut registration,
+            metrics: mut m,
             identity,
             ..
         } = evaluate_sample(model, &sample, &pair.scene_name, pnp, None)?;
+        if passes > 1 {
+            registration = register_again(
+                model,
+                registration,
+                passes,
+                &sample.image,
+                &sample.cloud,
+                &sample.intrinsics,
+                pnp,
+            )?;
+            let overlaps = patch_overlaps(&sample.targets.coarse)?;
+            m = pair_metrics(
+                &registration,
+                &PairTruth {
+                    scene: &pair.scene_name,
+                    depth: &sample.depth,
+                    intrinsics: &sample.intrinsics,
+                    cloud_to_camera: &sample.cloud_to_camera,
+                    fragment_points: &sample.cloud,
+                    patch_pairs: Some(&overlaps),
+                },
+            );
+        }
         pair_rows.push(PairRow {
             image_file: pair.image_file.clone(),
             cloud_file: pair.cloud_file.clone(),
@@ -407,6 +440,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
             dump: args.dump_correspondences.as_deref(),
             oracle: args.oracle,
             lens_focal_px: args.lens_focal_px,
+            passes: args.passes as usize,
         },
     )?;
     println!(

@@ -18,8 +18,9 @@ use tch::Device;
 
 use crate::pictures::{match_picture, projection_overlay, BAD_MATCH, GOOD_MATCH};
 use crate::BadInput;
+use glass_geometry::Se3;
 use glass_train::pipeline::{
-    lens_window, network_image, network_input, pnp_options, register, zoom_image,
+    lens_window, network_image, pnp_options, register_again, register_from_guess, zoom_image,
 };
 
 /// Fewer cloud points than this after voxelisation cannot fill the coarse nodes.
@@ -65,6 +66,16 @@ pub struct RegisterArgs {
     /// 128x96). The network learns its training camera's scale [default: the image as it is].
     #[arg(long, value_name = "F", value_parser = crate::positive_px)]
     pub lens_focal_px: Option<f64>,
+    /// A guess of the pose cloud -> camera (a 4x4 matrix in a text file, 16 numbers): the cloud
+    /// is moved into the guessed camera frame before matching and the answer composed with the
+    /// guess. The network matches best with the cloud's frame turned within about 10 degrees of
+    /// the camera's (a cloud in a world or map frame needs a guess) [default: the identity].
+    #[arg(long, value_name = "FILE")]
+    pub guess: Option<PathBuf>,
+    /// Registrations: after the first, the cloud is moved into the camera frame of the last
+    /// pose and matched again (a pass without a pose keeps the last one).
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..=10))]
+    pub passes: u64,
     /// Print one JSON line instead of the text report.
     #[arg(long)]
     pub json: bool,
@@ -108,6 +119,13 @@ pub fn run(args: &RegisterArgs) -> Result<()> {
     ] {
         crate::require_file(flag, path)?;
     }
+    let guess = match &args.guess {
+        None => Se3::identity(),
+        Some(path) => {
+            crate::require_file("--guess", path)?;
+            Se3::read_matrix_file(path).map_err(|e| BadInput(format!("--guess: {e}")))?
+        }
+    };
     let model = checkpoint::load(&args.weights, Device::Cpu)
         .map_err(|e| BadInput(format!("--weights: {e}")))?;
     let config = model.config().clone();
@@ -157,9 +175,17 @@ pub fn run(args: &RegisterArgs) -> Result<()> {
             network_image(zoomed, &zoomed_k, &config)?
         }
     };
-    let (_, input) = network_input(&net_image, &cloud, &config, Device::Cpu)?;
     let pnp = pnp_options(args.opencv_pnp, args.seed, args.pnp_threshold_px);
-    let registration = register(&model, &input, &net_k, &pnp)?;
+    let first = register_from_guess(&model, &net_image, &cloud, &guess, &net_k, &pnp)?;
+    let registration = register_again(
+        &model,
+        first,
+        args.passes as usize,
+        &net_image,
+        &cloud,
+        &net_k,
+        &pnp,
+    )?;
     let c = &registration.correspondences;
     let matches: Vec<(Pixel, [f32; 3])> = c
         .pixels

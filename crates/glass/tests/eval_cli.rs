@@ -247,6 +247,29 @@ fn eval_prints_the_tables_and_writes_the_reports() {
         );
     }
 
+    // A second pass from the first pose runs and reports the same pairs; 0 passes is bad input.
+    let passes_csv = dir.path().join("passes.csv");
+    ok(&eval_with(&[
+        "--split",
+        "test",
+        "--max-pairs",
+        "2",
+        "--passes",
+        "2",
+        "--pairs-csv",
+        passes_csv.to_str().unwrap(),
+    ]));
+    assert_eq!(
+        std::fs::read_to_string(&passes_csv)
+            .unwrap()
+            .lines()
+            .count(),
+        3
+    );
+    let bad = eval_with(&["--max-pairs", "1", "--passes", "0"]);
+    assert_eq!(bad.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("--passes"));
+
     // The modality figure of the first test pair.
     let picture = dir.path().join("features.png");
     let viz = ok(&glass(&[

@@ -102,3 +102,91 @@ fn register_reports_a_pose_or_a_clear_failure_and_rejects_misfits() {
     assert_eq!(out.status.code(), Some(2));
     assert!(stderr(&out).contains("/nonexistent.ply"));
 }
+
+/// `--guess` moves the cloud into the guessed camera frame and composes the answer with it:
+/// the identity guess changes nothing (bit for bit), and a second pass (`--passes 2`) is a
+/// registration from the first pass's pose as a guess.
+#[test]
+fn register_from_a_guess_composes_the_pose_with_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let prepared = tiny_benchmark(dir.path(), 60, 1, 31);
+    let seq = prepared.join("data/synth-000/seq-01");
+    let image = seq.join("color_001.png");
+    let cloud = seq.join("cloud_000.npy");
+    let k = write(&dir.path().join("k.txt"), "585 585 320 240\n");
+    let weights = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/assets/demo-tiny-glass.safetensors"
+    );
+    let out_dir = dir.path().join("pictures");
+    let run = |extra: &[&str]| {
+        let mut args = vec![
+            "register",
+            "--image",
+            image.to_str().unwrap(),
+            "--cloud",
+            cloud.to_str().unwrap(),
+            "--intrinsics",
+            &k,
+            "--weights",
+            weights,
+            "--out",
+            out_dir.to_str().unwrap(),
+            "--json",
+            "--threads",
+            "1",
+            // Loose enough that every pass finds a pose (these weights never saw this room).
+            "--pnp-threshold-px",
+            "30",
+        ];
+        args.extend_from_slice(extra);
+        glass(&args)
+    };
+    let pose_of = |out: &std::process::Output| -> Vec<f64> {
+        assert_eq!(out.status.code(), Some(0), "{}", stderr(out));
+        let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+        v["cloud_to_camera"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .flat_map(|row| row.as_array().unwrap().iter().map(|x| x.as_f64().unwrap()))
+            .collect()
+    };
+    let plain = pose_of(&run(&[]));
+    let identity = write(
+        &dir.path().join("identity.txt"),
+        "1 0 0 0\n0 1 0 0\n0 0 1 0\n0 0 0 1\n",
+    );
+    assert_eq!(pose_of(&run(&["--guess", &identity])), plain);
+
+    let text: String = plain
+        .chunks(4)
+        .map(|row| format!("{} {} {} {}\n", row[0], row[1], row[2], row[3]))
+        .collect();
+    let first_pose = write(&dir.path().join("first.txt"), &text);
+    let twice = pose_of(&run(&["--passes", "2"]));
+    let from_first = run(&["--guess", &first_pose]);
+    eprintln!(
+        "first pose {plain:?}; from it: exit {:?}; two passes {twice:?}",
+        from_first.status.code()
+    );
+    let from_first = pose_of(&from_first);
+    for (a, b) in twice.iter().zip(&from_first) {
+        assert!(
+            (a - b).abs() < 1e-3,
+            "--passes 2 {twice:?} against --guess {from_first:?}"
+        );
+    }
+    assert_ne!(twice, plain, "the second pass matched again");
+
+    // A guess that is not a 4x4 matrix, or no file: exit 2 naming it.
+    let short = write(&dir.path().join("short.txt"), "1 0 0 0\n0 1 0 0\n0 0 1 0\n");
+    let out = run(&["--guess", &short]);
+    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+    assert!(stderr(&out).contains("--guess") && stderr(&out).contains("short.txt"));
+    let out = run(&["--guess", "/nonexistent-guess.txt"]);
+    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+    assert!(stderr(&out).contains("/nonexistent-guess.txt"));
+    let out = run(&["--passes", "0"]);
+    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+}

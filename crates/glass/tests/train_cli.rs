@@ -273,7 +273,10 @@ fn train_resume_gives_the_losses_and_weights_of_a_straight_run() {
         sensor[1..3],
         "turned: other coarse and fine losses"
     );
-    assert_eq!(first_row("turned-again", &["--augment-scale", "0.5"]), turned);
+    assert_eq!(
+        first_row("turned-again", &["--augment-scale", "0.5"]),
+        turned
+    );
     eprintln!("loss, coarse, fine, normal, consistency: sensor {sensor:?}, perturbed {perturbed:?}, plane {plane:?}, paper {paper:?}");
     for (name, row) in [
         ("perturbed", &perturbed),
