@@ -461,39 +461,6 @@ pub fn register_from_guess(
     Ok(registration)
 }
 
-/// The matches of `first` (the cloud as it is) pooled with those of the cloud moved by each of
-/// `moves` (each a rigid map of the cloud frame; the matched points taken back), then one
-/// PnP-RANSAC on them all: several looks at one pair whose match errors differ with the frame.
-pub fn register_pooled(
-    model: &Matr,
-    first: Registration,
-    moves: &[Se3],
-    image: &RgbImage,
-    cloud: &[[f32; 3]],
-    intrinsics: &Intrinsics,
-    pnp: &PnpRansacOptions,
-) -> Result<Registration> {
-    let mut pooled = first;
-    let start = Instant::now();
-    for m in moves {
-        let moved = m.apply_points(cloud);
-        let (_, input) = network_input(image, &moved, model.config(), model.device())?;
-        let (_, matches) = tch::no_grad(|| model.forward(&input))?;
-        let c = correspondences(&matches, &input, model.config().model.patches.image_width)?;
-        let back = m.inverse().apply_points(&c.points_m);
-        pooled.correspondences.pixels.extend(c.pixels);
-        pooled.correspondences.points_m.extend(back);
-        pooled.correspondences.scores.extend(c.scores);
-    }
-    pooled.network_s += start.elapsed().as_secs_f64();
-    let start = Instant::now();
-    let c = &pooled.correspondences;
-    pooled.pose =
-        solve_pnp_ransac(&c.points_m, &c.pixels, intrinsics, pnp).map_err(|e| e.to_string());
-    pooled.pnp_s += start.elapsed().as_secs_f64();
-    Ok(pooled)
-}
-
 /// `passes - 1` further registrations of `cloud` to `image`, each from the last pose
 /// ([`register_from_guess`]), after `first`; a pass that finds no pose ends it with the last
 /// one. Seconds add up over the passes; the patch pairs stay the first pass's (those of the

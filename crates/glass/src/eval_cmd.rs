@@ -16,15 +16,12 @@ use glass_geometry::Se3;
 use glass_model::config::{GuidedMatchingConfig, MatchingConfig};
 use glass_model::{checkpoint, Matr};
 use indicatif::{ProgressBar, ProgressStyle};
-use nalgebra::{Rotation3, Unit, Vector3};
-use rand::{Rng, SeedableRng};
-use rand_chacha::ChaCha8Rng;
 
 use crate::pictures::truth_match_picture;
 use crate::BadInput;
 use glass_train::pipeline::{
     evaluate_sample, oracle_metrics, pair_metrics, patch_overlaps, pnp_options, register_again,
-    register_pooled, PairTruth, Registration, SampleEvaluation,
+    PairTruth, Registration, SampleEvaluation,
 };
 use glass_train::sample::{build_sample, SampleOptions};
 
@@ -116,14 +113,6 @@ pub struct EvalArgs {
     /// [default: 1]
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..=10))]
     pub passes: u64,
-    /// Also match the cloud turned by `--pool-deg` about its centroid this many times (each
-    /// about a random axis, seeded by --seed and the pair), and pool every look's matches into
-    /// one PnP-RANSAC [default: 0, none]
-    #[arg(long, default_value_t = 0, value_parser = clap::value_parser!(u64).range(0..=8))]
-    pub pool_rotations: u64,
-    /// The angle of `--pool-rotations`, degrees.
-    #[arg(long, default_value_t = 5.0)]
-    pub pool_deg: f64,
 }
 
 /// The evaluation of one split.
@@ -246,8 +235,6 @@ pub struct EvalOptions<'a> {
     pub lens_focal_px: Option<f64>,
     /// Registrations per pair, each after the first from the last pose (`register_again`).
     pub passes: usize,
-    /// Extra looks at each pair with its cloud turned (`register_pooled`): count, degrees.
-    pub pool: (usize, f64),
 }
 
 /// Evaluates `model` on the split of `bench` that `o` names, with a progress bar.
@@ -261,7 +248,6 @@ pub fn evaluate(model: &Matr, bench: &MatrBenchmark, o: &EvalOptions<'_>) -> Res
         oracle,
         lens_focal_px,
         passes,
-        pool,
     } = *o;
     let start = Instant::now();
     let mut pairs = read_splits(bench, split)?;
@@ -298,18 +284,6 @@ pub fn evaluate(model: &Matr, bench: &MatrBenchmark, o: &EvalOptions<'_>) -> Res
             identity,
             ..
         } = evaluate_sample(model, &sample, &pair.scene_name, pnp, None)?;
-        if pool.0 > 0 {
-            let moves = turns_about_centroid(&sample.cloud, pool.0, pool.1, seed, i as u64);
-            registration = register_pooled(
-                model,
-                registration,
-                &moves,
-                &sample.image,
-                &sample.cloud,
-                &sample.intrinsics,
-                pnp,
-            )?;
-        }
         if passes > 1 {
             registration = register_again(
                 model,
@@ -320,8 +294,6 @@ pub fn evaluate(model: &Matr, bench: &MatrBenchmark, o: &EvalOptions<'_>) -> Res
                 &sample.intrinsics,
                 pnp,
             )?;
-        }
-        if passes > 1 || pool.0 > 0 {
             let overlaps = patch_overlaps(&sample.targets.coarse)?;
             m = pair_metrics(
                 &registration,
@@ -383,33 +355,6 @@ pub fn evaluate(model: &Matr, bench: &MatrBenchmark, o: &EvalOptions<'_>) -> Res
         pair_rows,
         seconds: start.elapsed().as_secs_f64(),
     })
-}
-
-/// `count` rotations by `degrees` about the centroid of `cloud`, each about a random axis
-/// (seeded by `seed` and `pair`).
-fn turns_about_centroid(
-    cloud: &[[f32; 3]],
-    count: usize,
-    degrees: f64,
-    seed: u64,
-    pair: u64,
-) -> Vec<Se3> {
-    let n = cloud.len().max(1) as f64;
-    let c = cloud.iter().fold(Vector3::zeros(), |s: Vector3<f64>, p| {
-        s + Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64)
-    }) / n;
-    let mut rng = ChaCha8Rng::seed_from_u64(seed ^ pair.wrapping_mul(0x9E37_79B9_7F4A_7C15));
-    (0..count)
-        .map(|_| {
-            let z: f64 = 2.0 * rng.random::<f64>() - 1.0;
-            let phi = std::f64::consts::TAU * rng.random::<f64>();
-            let r = (1.0 - z * z).sqrt();
-            let axis = Vector3::new(r * phi.cos(), r * phi.sin(), z);
-            let rotation =
-                Rotation3::from_axis_angle(&Unit::new_normalize(axis), degrees.to_radians());
-            Se3::new(rotation, c - rotation * c)
-        })
-        .collect()
 }
 
 /// The report's JSON (`scenes`, `mean`) with the identity pose's scores as `identity_pose`.
@@ -496,7 +441,6 @@ pub fn run(args: &EvalArgs) -> Result<()> {
             oracle: args.oracle,
             lens_focal_px: args.lens_focal_px,
             passes: args.passes as usize,
-            pool: (args.pool_rotations as usize, args.pool_deg),
         },
     )?;
     println!(
