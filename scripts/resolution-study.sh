@@ -9,6 +9,8 @@
 # file at commit fdd9517) at both strides and at stride 1 with other PnP thresholds and coarse
 # pairs. Epoch 0 of a run is its start in the run's config ("0" in EPOCHS: the bundled weights
 # at 256x192 without training).
+# Then the weight averages (scripts/analysis/average_weights.py) of the 256x192 run's epochs
+# 14-30 (own stride) and of the no-zoom run's epochs 5-14 (at stride 1), once those epochs exist.
 # Data: scripts/protocol-data.sh (SETS=tour is enough).
 #   bash scripts/resolution-study.sh [WORK_DIR] [EPOCHS]    (default runs/, epochs "3 6 9 12")
 # Writes WORK/resolution-study/<run>-<epoch>-<setting>.{txt,csv}, prints a line per run and epoch.
@@ -55,3 +57,16 @@ for run in t-tour-glass-nozoom t-tour-glass-s1 t-tour-glass-256 t-tour-glass-256
         esac
     done
 done
+swa() { # NAME RUN FIRST LAST [EVAL ARGS...]: the mean of those epochs' weights, scored
+    local name="$1" run="$2" first="$3" last="$4" files=() epoch
+    shift 4
+    for epoch in $(seq "$first" "$last"); do
+        files+=("$WORK/$run/$(printf 'epoch-%03d.safetensors' "$epoch")")
+    done
+    [ -f "${files[-1]}" ] || return 0
+    [ -f "$WORK/$name.safetensors" ] ||
+        "$GLASS_TORCH_VENV/bin/python" scripts/analysis/average_weights.py "$WORK/$name.safetensors" "${files[@]}"
+    score "$name" "$WORK/$name.safetensors" "$@"
+}
+swa t-tour-glass-256-swa-14-30 t-tour-glass-256 14 30 own
+swa t-tour-glass-nozoom-swa-5-14 t-tour-glass-nozoom 5 14 stride1 --patch-stride 1
