@@ -1,5 +1,6 @@
 # Sourced by scripts/protocol-data.sh and scripts/diagnose-synth.sh: the 7-Scenes raw trees their
-# runs train and test on, built from rendered rooms and frame folders by symlinks.
+# runs train and test on, built from rendered rooms and frame folders by symlinks; and by the
+# dev-split studies (resolution-study.sh, rotation-study.sh) for reading eval's tables.
 
 # SYNTH_DIR's rooms (`glass synth` output) as a 7-Scenes raw tree RAW: walks 1 and 2 of each
 # room train (as two scenes, `<room>` and `<room>-w2`), walk 3 is the room's test sequence.
@@ -39,4 +40,10 @@ split_track() { # CUT SCENE_DIR INTRINSICS FRAME_DIR...
     done
     printf 'sequence1\nsequence2\n' > "$scene/TrainSplit.txt"
     : > "$scene/TestSplit.txt"
+}
+
+# The Mean column of the row of a `glass eval` report (its printed table, REPORT) whose name
+# matches NAME (a grep -E pattern), e.g. report_mean out.txt 'Registration Recall'.
+report_mean() { # REPORT NAME
+    grep -E "$2" "$1" | awk -F'|' '{print $(NF-1)}' | tr -d ' '
 }

@@ -18,6 +18,7 @@ set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$ROOT"
 source scripts/env.sh
+source scripts/protocol-lib.sh
 glass_need_release_binary
 WORK="${1:-runs}"
 EPOCHS="${2:-3 6 9 12}"
@@ -29,9 +30,6 @@ if [ ! -f "$start" ]; then
     git show fdd9517:crates/glass/assets/demo-tiny-glass.safetensors > "$start.tmp"
     mv "$start.tmp" "$start"
 fi
-metric() { # REPORT NAME: the Mean column of that row
-    grep -E "$2" "$1" | awk -F'|' '{print $(NF-1)}' | tr -d ' '
-}
 score() { # NAME WEIGHTS SETTING [EVAL ARGS...]: RR / IR / FMR on the dev split
     local name="$1" weights="$2" setting="$3" report
     shift 3
@@ -39,8 +37,8 @@ score() { # NAME WEIGHTS SETTING [EVAL ARGS...]: RR / IR / FMR on the dev split
     "$GLASS" eval --weights "$weights" --data "$WORK/proto-tour-q5" --split dev --threads 1 \
         --pairs-csv "$OUT/$name-$setting.csv" "$@" > "$report" 2>&1
     printf '%-26s %-10s RR %s / IR %s / FMR %s\n' "$name" "$setting" \
-        "$(metric "$report" 'Registration Recall')" "$(metric "$report" 'Inlier Ratio')" \
-        "$(metric "$report" 'Feature Matching')"
+        "$(report_mean "$report" 'Registration Recall')" "$(report_mean "$report" 'Inlier Ratio')" \
+        "$(report_mean "$report" 'Feature Matching')"
 }
 score start "$start" own
 score start "$start" stride1 --patch-stride 1

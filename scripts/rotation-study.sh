@@ -15,6 +15,7 @@ set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$ROOT"
 source scripts/env.sh
+source scripts/protocol-lib.sh
 glass_need_release_binary
 WORK="${1:-runs}"
 EPOCH="$(printf '%03d' "${2:-6}")"
@@ -26,15 +27,12 @@ for deg in 10 20 40; do
     [ -d "$WORK/dev-rot-$deg" ] ||
         "$PY" scripts/analysis/transform_bench.py "$WORK/proto-tour-q5" dev "$WORK/dev-rot-$deg" --rotate "$deg"
 done
-metric() { # REPORT NAME: the Mean column of that row
-    grep -E "$2" "$1" | awk -F'|' '{print $(NF-1)}' | tr -d ' '
-}
 score() { # NAME WEIGHTS SET PASSES: RR / IR on the dev split of WORK/SET at stride 1
     local report="$OUT/$1-$3-$4.txt"
     "$GLASS" eval --weights "$2" --data "$WORK/$3" --split dev --threads 1 --patch-stride 1 \
         --passes "$4" > "$report" 2>&1
     printf '%-22s %-14s passes %s  RR %s / IR %s\n' "$1" "$3" "$4" \
-        "$(metric "$report" 'Registration Recall')" "$(metric "$report" 'Inlier Ratio')"
+        "$(report_mean "$report" 'Registration Recall')" "$(report_mean "$report" 'Inlier Ratio')"
 }
 sets="proto-tour-q5 dev-rot-10 dev-rot-20 dev-rot-40"
 for set in $sets; do

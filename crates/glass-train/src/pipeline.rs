@@ -584,13 +584,16 @@ pub struct SampleEvaluation {
 }
 
 /// The network (no gradient) and PnP-RANSAC on a sample with its ground truth, scored; with
-/// `loss_epoch`, also the training losses of the same forward at that (fractional) epoch.
+/// `loss_epoch`, also the training losses of the same forward at that (fractional) epoch; with
+/// `passes` above 1, the further registrations of [`register_again`] before the scoring (the
+/// losses stay the first forward's).
 pub fn evaluate_sample(
     model: &Matr,
     sample: &Sample,
     scene: &str,
     pnp: &PnpRansacOptions,
     loss_epoch: Option<f64>,
+    passes: usize,
 ) -> Result<SampleEvaluation> {
     let (registration, losses) = tch::no_grad(|| -> Result<_> {
         let start = Instant::now();
@@ -618,6 +621,15 @@ pub fn evaluate_sample(
         };
         Ok((registration, losses))
     })?;
+    let registration = register_again(
+        model,
+        registration,
+        passes,
+        &sample.image,
+        &sample.cloud,
+        &sample.intrinsics,
+        pnp,
+    )?;
     let overlaps = patch_overlaps(&sample.targets.coarse)?;
     let metrics = pair_metrics(
         &registration,

@@ -611,6 +611,7 @@ fn validate(
                 &pair.scene_name,
                 &pnp,
                 Some((epoch + 1) as f64),
+                1,
             )?;
             let terms = e.losses.unwrap_or_default();
             if !terms.is_finite() {

@@ -115,7 +115,7 @@ fn evaluate_held_out(
     for (index, pair) in pairs.iter().enumerate() {
         let options = SampleOptions::default();
         let sample = build_sample(bench, pair, model.config(), &options, 0, Device::Cpu)?;
-        let e = evaluate_sample(model, &sample, &pair.scene_name, pnp, None)?;
+        let e = evaluate_sample(model, &sample, &pair.scene_name, pnp, None, 1)?;
         registered += usize::from(e.metrics.registered());
         identity_registered += usize::from(e.identity.is_registered());
         if let Some(r) = &e.metrics.registration {

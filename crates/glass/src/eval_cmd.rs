@@ -20,8 +20,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use crate::pictures::truth_match_picture;
 use crate::BadInput;
 use glass_train::pipeline::{
-    evaluate_sample, oracle_metrics, pair_metrics, patch_overlaps, pnp_options, register_again,
-    PairTruth, Registration, SampleEvaluation,
+    evaluate_sample, oracle_metrics, pnp_options, Registration, SampleEvaluation,
 };
 use glass_train::sample::{build_sample, SampleOptions};
 
@@ -110,7 +109,6 @@ pub struct EvalArgs {
     /// Registrations per pair: after the first, the cloud is moved into the camera frame of the
     /// last pose and matched again (the network matches best in a cloud frame turned like the
     /// camera's; a pass without a pose keeps the last one). PIR stays the first pass's
-    /// [default: 1]
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..=10))]
     pub passes: u64,
 }
@@ -279,34 +277,11 @@ pub fn evaluate(model: &Matr, bench: &MatrBenchmark, o: &EvalOptions<'_>) -> Res
     for (i, pair) in pairs.iter().enumerate() {
         let sample = build_sample(bench, pair, model.config(), &options, seed, device)?;
         let SampleEvaluation {
-            mut registration,
-            metrics: mut m,
+            registration,
+            metrics: m,
             identity,
             ..
-        } = evaluate_sample(model, &sample, &pair.scene_name, pnp, None)?;
-        if passes > 1 {
-            registration = register_again(
-                model,
-                registration,
-                passes,
-                &sample.image,
-                &sample.cloud,
-                &sample.intrinsics,
-                pnp,
-            )?;
-            let overlaps = patch_overlaps(&sample.targets.coarse)?;
-            m = pair_metrics(
-                &registration,
-                &PairTruth {
-                    scene: &pair.scene_name,
-                    depth: &sample.depth,
-                    intrinsics: &sample.intrinsics,
-                    cloud_to_camera: &sample.cloud_to_camera,
-                    fragment_points: &sample.cloud,
-                    patch_pairs: Some(&overlaps),
-                },
-            );
-        }
+        } = evaluate_sample(model, &sample, &pair.scene_name, pnp, None, passes)?;
         pair_rows.push(PairRow {
             image_file: pair.image_file.clone(),
             cloud_file: pair.cloud_file.clone(),
