@@ -14,13 +14,18 @@
 # the same split of walks:
 #   WORK/proto-tour-q5    every 5th frame a query (training pairs; val = walk 3)
 #   WORK/proto-tour       one query per block: its test split is the table.
+# The same 4 rooms with 4 more training walks (`--frames 3500 --sequences 7`: walks 1-3 are the
+# same bytes as above, walks 4-7 tour the same stations again), only when SETS names tour6:
+#   WORK/proto-tour6-q5   every 5th frame a query; walks 1, 2 and 4-7 train, walk 3 is val and
+#                         test (its pairs those of proto-tour-q5's test split)
 # Real: frames 0-699 of the 7-Scenes Red Kitchen track, frames 0-599 the training sequence and
 # 600-699 the validation sequence:
 #   WORK/proto-rk-q5      every 5th frame a query (training pairs; val: dozens of pairs)
 #   WORK/proto-rk         one query per block (the paper's count, beside it).
 # Fragments at 5 cm voxels (the demo configs' stage-0 voxel). Each step is skipped or resumed
-# when its output exists. SETS names the data sets to build (default all three):
+# when its output exists. SETS names the data sets to build (default synth, tour and rk):
 #   SETS=tour bash scripts/protocol-data.sh     (only the shared-tour rooms)
+#   SETS=tour6 bash scripts/protocol-data.sh    (the shared-tour rooms with 6 training walks)
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$ROOT"
@@ -52,6 +57,13 @@ if wanted tour; then
     walks_raw "$WORK/tour-train" "$WORK/proto-tour-raw"
     prepare_walks "$WORK/proto-tour-raw" proto-tour
     built+=(proto-tour-q5 proto-tour)
+fi
+if wanted tour6; then
+    [ -d "$WORK/tour-more" ] || "$GLASS" synth --out "$WORK/tour-more" --scenes 4 --frames 3500 --sequences 7 --seed 1000 --shared-tour
+    walks_raw "$WORK/tour-more" "$WORK/proto-tour6-raw"
+    [ -d "$WORK/proto-tour6-q5" ] || "$GLASS" prepare 7scenes --raw "$WORK/proto-tour6-raw" --out "$WORK/proto-tour6-q5" "${PREP[@]}" --query-every 5
+    cp "$WORK/proto-tour6-q5/metadata/test.pkl" "$WORK/proto-tour6-q5/metadata/val.pkl"
+    built+=(proto-tour6-q5)
 fi
 if wanted rk; then
     split_track 600 "$WORK/proto-rk-raw/redkitchen" "$SHARED/data/real/7scenes-redkitchen-100-699/camera-intrinsics.txt" \

@@ -2,21 +2,25 @@
 # runs train and test on, built from rendered rooms and frame folders by symlinks; and by the
 # dev-split studies (resolution-study.sh, rotation-study.sh) for reading eval's tables.
 
-# SYNTH_DIR's rooms (`glass synth` output) as a 7-Scenes raw tree RAW: walks 1 and 2 of each
-# room train (as two scenes, `<room>` and `<room>-w2`), walk 3 is the room's test sequence.
+# SYNTH_DIR's rooms (`glass synth` output) as a 7-Scenes raw tree RAW: walk 3 of each room is
+# its test sequence, every other walk trains as a scene of its own (`<room>` walk 1, `<room>-w2`
+# walk 2, and with more walks rendered `<room>-w4`, `<room>-w5`, ...).
 walks_raw() { # SYNTH_DIR RAW
-    local raw="$2" room name scene
+    local raw="$2" room name scene seq walk
     for room in "$1"/synth-*/; do
         room="${room%/}"
         name="$(basename "$room")"
-        for scene in "$name" "$name-w2"; do
+        for seq in "$room"/seq-*; do
+            walk=$((10#${seq##*seq-}))
+            [ "$walk" -eq 3 ] && continue
+            scene="$name"
+            [ "$walk" -eq 1 ] || scene="$name-w$walk"
             mkdir -p "$raw/$scene"
             cp "$room/camera-intrinsics.txt" "$raw/$scene/"
             printf 'sequence1\n' > "$raw/$scene/TrainSplit.txt"
             : > "$raw/$scene/TestSplit.txt"
+            ln -sfn "$(realpath "$seq")" "$raw/$scene/seq-01"
         done
-        ln -sfn "$(realpath "$room/seq-01")" "$raw/$name/seq-01"
-        ln -sfn "$(realpath "$room/seq-02")" "$raw/$name-w2/seq-01"
         ln -sfn "$(realpath "$room/seq-03")" "$raw/$name/seq-03"
         printf 'sequence3\n' > "$raw/$name/TestSplit.txt"
     done

@@ -8,6 +8,9 @@ reported test numbers never use (same walk and fragments: the protocol's validat
 
     ~/.cache/glass/torch-2.13.0/bin/python scripts/analysis/dev_split.py BENCH_Q5 BENCH_TEST \
         [--pairs 200] [--seed 0]      (a Python with numpy: the pickles hold arrays)
+
+--train-sample N also writes BENCH_Q5/metadata/trainsub.pkl: N training pairs (seeded draw),
+for `glass eval --split trainsub`: how the model does on pairs it was trained on, beside dev.
 """
 
 import argparse
@@ -24,6 +27,7 @@ def main():
     ap.add_argument("bench_test")
     ap.add_argument("--pairs", type=int, default=200)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--train-sample", type=int, default=0)
     args = ap.parse_args()
     test_images = {p["image_file"] for p in split_pairs(args.bench_test, "test")}
     candidates = [p for p in split_pairs(args.bench_q5, "test") if p["image_file"] not in test_images]
@@ -35,6 +39,15 @@ def main():
         pickle.dump([candidates[i] for i in chosen], f)
     os.replace(out + ".tmp", out)
     print(f"{out}: {args.pairs} of {len(candidates)} pairs whose images are not test images")
+    if args.train_sample:
+        train = split_pairs(args.bench_q5, "train")
+        n = min(args.train_sample, len(train))
+        chosen = sorted(random.Random(args.seed).sample(range(len(train)), n))
+        out = os.path.join(args.bench_q5, "metadata", "trainsub.pkl")
+        with open(out + ".tmp", "wb") as f:
+            pickle.dump([train[i] for i in chosen], f)
+        os.replace(out + ".tmp", out)
+        print(f"{out}: {n} of {len(train)} training pairs")
 
 
 if __name__ == "__main__":

@@ -1,0 +1,44 @@
+#!/usr/bin/env bash
+# More training walks of the same rooms (scripts/protocol-train.sh: t-tour6-glass and
+# t-tour6-glass-lr on proto-tour6-q5, walks 1, 2 and 4-7; t-tour-glass-nozoom, the same start,
+# config, lr and seed on walks 1-2, is t-tour6-glass's plain recipe on the same steps) on the
+# development split (200 queries of the held-out walk 3 that are not test images,
+# scripts/analysis/dev_split.py) and on 200 training pairs of walks 1-2 (the trainsub split the
+# same script draws): each kept epoch's RR / IR / FMR at pixel stride 1 (the bundled model's),
+# beside the start (the bundled weights). The gap between the two splits is how much a model has
+# learnt its training views rather than the rooms.
+# Data: SETS="tour tour6" bash scripts/protocol-data.sh.
+#   bash scripts/walks-study.sh [WORK_DIR] [EPOCHS]    (default runs/, epochs "3 6 9 12")
+# Writes WORK/walks-study/<run>-<epoch>-<split>.{txt,csv}, prints a line per run, epoch and split.
+set -euo pipefail
+ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+cd "$ROOT"
+source scripts/env.sh
+source scripts/protocol-lib.sh
+glass_need_release_binary
+WORK="${1:-runs}"
+EPOCHS="${2:-3 6 9 12}"
+OUT="$WORK/walks-study"
+mkdir -p "$OUT"
+"$GLASS_TORCH_VENV/bin/python" scripts/analysis/dev_split.py "$WORK/proto-tour-q5" "$WORK/proto-tour" \
+    --pairs 200 --train-sample 200
+score() { # NAME WEIGHTS SPLIT: RR / IR / FMR at pixel stride 1
+    local name="$1" weights="$2" split="$3" report
+    report="$OUT/$name-$split.txt"
+    [ -s "$report" ] ||
+        "$GLASS" eval --weights "$weights" --data "$WORK/proto-tour-q5" --split "$split" --threads 1 \
+            --patch-stride 1 --pairs-csv "$OUT/$name-$split.csv" > "$report" 2>&1
+    printf '%-22s %-9s RR %s / IR %s / FMR %s\n' "$name" "$split" \
+        "$(report_mean "$report" 'Registration Recall')" "$(report_mean "$report" 'Inlier Ratio')" \
+        "$(report_mean "$report" 'Feature Matching')"
+}
+for split in dev trainsub; do
+    score start crates/glass/assets/demo-tiny-glass.safetensors "$split"
+done
+for run in t-tour-glass-nozoom t-tour6-glass t-tour6-glass-lr t-tour6-glass-c; do
+    for epoch in $EPOCHS; do
+        weights="$WORK/$run/$(printf 'epoch-%03d.safetensors' "$epoch")"
+        [ -f "$weights" ] || continue
+        for split in dev trainsub; do score "$run-$epoch" "$weights" "$split"; done
+    done
+done
