@@ -47,6 +47,7 @@
 #                        on the rooms with 6 training walks (proto-tour6-q5: walks 1, 2, 4-7;
 #                        walk 3 held out as before): t-tour-glass-nozoom is its plain recipe
 #   WORK/t-tour6-glass-lr (only when named in RUNS) the same at lr 1.2e-4 x0.8
+#   WORK/t-tour6-glass-lr2 (only when named in RUNS) the same at lr 2e-4 x0.85
 #   WORK/t-tour6-glass-c (only when named in RUNS) t-tour6-glass-lr's epoch 10 (15,000 steps, lr
 #                        down to 1.6e-5) taken on with --init at lr 1e-4 x0.9, seed 7406
 # lr 1e-3 (x0.95 per epoch), validation on 40 pairs of the held-out walk / frames 600-699.
@@ -129,13 +130,15 @@ LR=4e-4 INIT="$tight6" train t-tour-glass-256-lr4 demo-tiny-glass-256 proto-tour
 LR=5e-5 INIT="$tight6" train t-tour-glass-rot demo-tiny-glass-tight proto-tour-q5 \
     --epoch-pairs 1500 --lr-decay 0.8 --seed 7403 --augment-scale 0.3 &
 # More training walks of the same rooms (SETS=tour6 bash scripts/protocol-data.sh).
-for run in t-tour6-glass t-tour6-glass-lr; do
+for run in t-tour6-glass t-tour6-glass-lr t-tour6-glass-lr2; do
     from_git "$run" fdd9517 crates/glass/assets/demo-tiny-glass.safetensors "$tight6"
 done
 LR=5e-5 INIT="$tight6" train t-tour6-glass demo-tiny-glass-tight proto-tour6-q5 \
     --epoch-pairs 1500 --lr-decay 0.8 --seed 7403 &
 LR=1.2e-4 INIT="$tight6" train t-tour6-glass-lr demo-tiny-glass-tight proto-tour6-q5 \
     --epoch-pairs 1500 --lr-decay 0.8 --seed 7403 &
+LR=2e-4 INIT="$tight6" train t-tour6-glass-lr2 demo-tiny-glass-tight proto-tour6-q5 \
+    --epoch-pairs 1500 --lr-decay 0.85 --seed 7403 &
 # t-tour6-glass-lr's epoch 10 taken on at a higher, slower-decaying lr.
 case " $RUNS " in *" t-tour6-glass-c "*)
     [ -f "$WORK/t-tour6-glass-lr/epoch-010.safetensors" ] ||

@@ -9,7 +9,8 @@
 # learnt its training views rather than the rooms.
 # Data: SETS="tour tour6" bash scripts/protocol-data.sh.
 #   bash scripts/walks-study.sh [WORK_DIR] [EPOCHS]    (default runs/, epochs "3 6 9 12")
-# Writes WORK/walks-study/<run>-<epoch>-<split>.{txt,csv}, prints a line per run, epoch and split.
+# Writes WORK/walks-study/<run>-<epoch>-<split>.{txt,csv}, prints a line per run, epoch and split,
+# then the structure of the start's dev pairs against RR (scripts/analysis/structure.py).
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$ROOT"
@@ -35,10 +36,16 @@ score() { # NAME WEIGHTS SPLIT: RR / IR / FMR at pixel stride 1
 for split in dev trainsub; do
     score start crates/glass/assets/demo-tiny-glass.safetensors "$split"
 done
-for run in t-tour-glass-nozoom t-tour6-glass t-tour6-glass-lr t-tour6-glass-c; do
+for run in t-tour-glass-nozoom t-tour6-glass t-tour6-glass-lr t-tour6-glass-lr2 t-tour6-glass-c; do
     for epoch in $EPOCHS; do
         weights="$WORK/$run/$(printf 'epoch-%03d.safetensors' "$epoch")"
         [ -f "$weights" ] || continue
         for split in dev trainsub; do score "$run-$epoch" "$weights" "$split"; done
     done
 done
+# What the bundled model's dev failures have in common: RR by the share of the view on its three
+# largest planes and by the query image's texture (Pillow reads the images).
+"$GLASS_TORCH_VENV/bin/python" -c "import PIL" 2>/dev/null ||
+    "$GLASS_TORCH_VENV/bin/pip" install --quiet --disable-pip-version-check pillow
+"$GLASS_TORCH_VENV/bin/python" scripts/analysis/structure.py "$WORK/proto-tour-q5" dev \
+    "$OUT/start-dev.csv" --csv "$OUT/start-dev-structure.csv"

@@ -135,8 +135,8 @@ fn bundled_demo(args: &[&str], asset: &str) -> serde_json::Value {
 
 /// The default demo: the bundled synthetic model on walk 3 of its first training room (a walk
 /// it was never trained on) registers its best pair (RMSE under 0.1 m, the paper's RR) within
-/// the 5 degrees and 10 cm (the bundled epoch: 1.3 degrees, 7.8 cm) and at least half
-/// of the walk's pairs (the bundled epoch: 104 of 122).
+/// the 5 degrees and 10 cm (the bundled model: 1.0 degrees, 6.5 cm) and at least half
+/// of the walk's pairs (the bundled model: 113 of 122).
 #[test]
 fn default_demo_registers_a_held_out_synthetic_walk() {
     let r = bundled_demo(&[], "demo-tiny-glass.safetensors");
