@@ -45,8 +45,7 @@ setting g2-r4-s0.6 --guided-rounds 2 --guided-radius-px 4 --guided-score-thresho
     --pairs-csv "$OUT/px8-c32.csv"
 # Offset and zoom of each pair's matches (PnP inliers), and whether the ground truth itself is
 # offset (the query depth against the truth's projection; Pillow reads the 16-bit PNGs).
-"$GLASS_TORCH_VENV/bin/python" -c "import PIL" 2>/dev/null ||
-    "$GLASS_TORCH_VENV/bin/pip" install --quiet --disable-pip-version-check pillow
+glass_need_pillow
 "$GLASS_TORCH_VENV/bin/python" scripts/analysis/match_bias.py "$WORK/proto-tour-q5" dev "$OUT/dump" \
     --inliers --pairs-csv "$OUT/px8-c32.csv" --depth-check 10
 # The same pairs with every cloud translated by about half a voxel (the grid subsampling falls

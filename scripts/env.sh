@@ -51,3 +51,10 @@ glass_need_release_binary() {
     cargo build --release -p glass --manifest-path "$root/Cargo.toml" || return
     GLASS="$root/target/release/glass"
 }
+
+# Pillow in the torch venv, for the analysis scripts that read the benchmark's PNGs.
+glass_need_pillow() {
+    glass_need_torch || return
+    "$GLASS_TORCH_VENV/bin/python" -c "import PIL" 2>/dev/null ||
+        "$GLASS_TORCH_VENV/bin/pip" install --quiet --disable-pip-version-check pillow
+}

@@ -5,12 +5,13 @@
 # development split (200 queries of the held-out walk 3 that are not test images,
 # scripts/analysis/dev_split.py) and on 200 training pairs of walks 1-2 (the trainsub split the
 # same script draws): each kept epoch's RR / IR / FMR at pixel stride 1 (the bundled model's),
-# beside the start (the bundled weights). The gap between the two splits is how much a model has
-# learnt its training views rather than the rooms.
+# beside the start (the previous bundle) and the bundled file. The gap between the two splits is
+# how much a model has learnt its training views rather than the rooms.
 # Data: SETS="tour tour6" bash scripts/protocol-data.sh.
 #   bash scripts/walks-study.sh [WORK_DIR] [EPOCHS]    (default runs/, epochs "3 6 9 12")
 # Writes WORK/walks-study/<run>-<epoch>-<split>.{txt,csv}, prints a line per run, epoch and split,
-# then the structure of the start's dev pairs against RR (scripts/analysis/structure.py).
+# then the structure of the start's and the bundle's dev pairs against RR
+# (scripts/analysis/structure.py).
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$ROOT"
@@ -33,8 +34,14 @@ score() { # NAME WEIGHTS SPLIT: RR / IR / FMR at pixel stride 1
         "$(report_mean "$report" 'Registration Recall')" "$(report_mean "$report" 'Inlier Ratio')" \
         "$(report_mean "$report" 'Feature Matching')"
 }
+# The runs' start: the bundle before the 6-walk model (commit f225991's file; the fdd9517
+# weights the runs start from, with the stride-1 config), and the bundled file now.
+start="$OUT/start.safetensors"
+[ -f "$start" ] || { git show f225991:crates/glass/assets/demo-tiny-glass.safetensors > "$start.tmp" &&
+    mv "$start.tmp" "$start"; }
 for split in dev trainsub; do
-    score start crates/glass/assets/demo-tiny-glass.safetensors "$split"
+    score start "$start" "$split"
+    score bundle crates/glass/assets/demo-tiny-glass.safetensors "$split"
 done
 for run in t-tour-glass-nozoom t-tour6-glass t-tour6-glass-lr t-tour6-glass-lr2 t-tour6-glass-c; do
     for epoch in $EPOCHS; do
@@ -43,9 +50,11 @@ for run in t-tour-glass-nozoom t-tour6-glass t-tour6-glass-lr t-tour6-glass-lr2 
         for split in dev trainsub; do score "$run-$epoch" "$weights" "$split"; done
     done
 done
-# What the bundled model's dev failures have in common: RR by the share of the view on its three
-# largest planes and by the query image's texture (Pillow reads the images).
-"$GLASS_TORCH_VENV/bin/python" -c "import PIL" 2>/dev/null ||
-    "$GLASS_TORCH_VENV/bin/pip" install --quiet --disable-pip-version-check pillow
-"$GLASS_TORCH_VENV/bin/python" scripts/analysis/structure.py "$WORK/proto-tour-q5" dev \
-    "$OUT/start-dev.csv" --csv "$OUT/start-dev-structure.csv"
+# What the start's and the bundle's dev failures have in common: RR by the share of the view on
+# its three largest planes and by the query image's texture (Pillow reads the images).
+glass_need_pillow
+for name in start bundle; do
+    echo "== $name: dev RR by structure"
+    "$GLASS_TORCH_VENV/bin/python" scripts/analysis/structure.py "$WORK/proto-tour-q5" dev \
+        "$OUT/$name-dev.csv" --csv "$OUT/$name-dev-structure.csv"
+done

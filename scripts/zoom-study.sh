@@ -19,8 +19,7 @@ WORK="${1:-runs}"
 EPOCHS="${2:-3 6 9 12 15 18}"
 OUT="$WORK/zoom-study"
 mkdir -p "$OUT"
-"$GLASS_TORCH_VENV/bin/python" -c "import PIL" 2>/dev/null ||
-    "$GLASS_TORCH_VENV/bin/pip" install --quiet --disable-pip-version-check pillow
+glass_need_pillow
 "$GLASS_TORCH_VENV/bin/python" scripts/analysis/dev_split.py "$WORK/proto-tour-q5" "$WORK/proto-tour" --pairs 200
 for z in 0.95 1.05; do
     [ -d "$OUT/dev-zoom-$z" ] ||

@@ -21,7 +21,7 @@ import os
 import numpy as np
 from PIL import Image
 
-from bench_meta import network_intrinsics, split_pairs
+from bench_meta import network_intrinsics, project, split_pairs
 
 INLIER_M = 0.02
 ITERATIONS = 300
@@ -32,7 +32,7 @@ def visible_points(pair, bench, k, size):
     t = np.asarray(pair["cloud_to_image"], dtype=np.float64)
     cam = cloud @ t[:3, :3].T + t[:3, 3]
     cam = cam[cam[:, 2] > 0.1]
-    uv = cam[:, :2] / cam[:, 2:] * [k[0, 0], k[1, 1]] + [k[0, 2], k[1, 2]]
+    uv = project(k, cam)
     w, h = size
     inside = (uv[:, 0] >= -0.5) & (uv[:, 0] < w - 0.5) & (uv[:, 1] >= -0.5) & (uv[:, 1] < h - 0.5)
     return cam[inside]
