@@ -54,6 +54,12 @@ done
 # its three largest planes and by the query image's texture (Pillow reads the images).
 glass_need_pillow
 for name in start bundle; do
+    "$GLASS_TORCH_VENV/bin/python" -c "
+import csv, sys, numpy as np
+v = np.array([float(r['rmse_m']) for r in csv.DictReader(open(sys.argv[1]))])
+print(f'$name dev RMSE (m): median {np.median(v):.3f}, 75th percentile '
+      f'{np.percentile(v, 75, method=\"lower\"):.3f}, 90th {np.percentile(v, 90, method=\"lower\"):.3f}')
+" "$OUT/$name-dev.csv"
     echo "== $name: dev RR by structure"
     "$GLASS_TORCH_VENV/bin/python" scripts/analysis/structure.py "$WORK/proto-tour-q5" dev \
         "$OUT/$name-dev.csv" --csv "$OUT/$name-dev-structure.csv"
