@@ -18,6 +18,8 @@
 # same bytes as above, walks 4-7 tour the same stations again), only when SETS names tour6:
 #   WORK/proto-tour6-q5   every 5th frame a query; walks 1, 2 and 4-7 train, walk 3 is val and
 #                         test (its pairs those of proto-tour-q5's test split)
+# With 14 walks (`--frames 7000 --sequences 14`), only when SETS names tour14:
+#   WORK/proto-tour14-q5  walks 1, 2 and 4-14 train, walk 3 is val and test
 # Real: frames 0-699 of the 7-Scenes Red Kitchen track, frames 0-599 the training sequence and
 # 600-699 the validation sequence:
 #   WORK/proto-rk-q5      every 5th frame a query (training pairs; val: dozens of pairs)
@@ -26,6 +28,7 @@
 # when its output exists. SETS names the data sets to build (default synth, tour and rk):
 #   SETS=tour bash scripts/protocol-data.sh     (only the shared-tour rooms)
 #   SETS=tour6 bash scripts/protocol-data.sh    (the shared-tour rooms with 6 training walks)
+#   SETS=tour14 bash scripts/protocol-data.sh   (the same with 13 training walks)
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$ROOT"
@@ -58,13 +61,17 @@ if wanted tour; then
     prepare_walks "$WORK/proto-tour-raw" proto-tour
     built+=(proto-tour-q5 proto-tour)
 fi
-if wanted tour6; then
-    [ -d "$WORK/tour-more" ] || "$GLASS" synth --out "$WORK/tour-more" --scenes 4 --frames 3500 --sequences 7 --seed 1000 --shared-tour
-    walks_raw "$WORK/tour-more" "$WORK/proto-tour6-raw"
-    [ -d "$WORK/proto-tour6-q5" ] || "$GLASS" prepare 7scenes --raw "$WORK/proto-tour6-raw" --out "$WORK/proto-tour6-q5" "${PREP[@]}" --query-every 5
-    cp "$WORK/proto-tour6-q5/metadata/test.pkl" "$WORK/proto-tour6-q5/metadata/val.pkl"
-    built+=(proto-tour6-q5)
-fi
+# The shared-tour rooms rendered with WALKS walks of 500 frames into WORK/SYNTH, prepared as
+# WORK/OUT (every 5th frame a query; walk 3 is val and test).
+more_walks() { # WALKS SYNTH OUT
+    [ -d "$WORK/$2" ] || "$GLASS" synth --out "$WORK/$2" --scenes 4 --frames $(($1 * 500)) --sequences "$1" --seed 1000 --shared-tour
+    walks_raw "$WORK/$2" "$WORK/$3-raw"
+    [ -d "$WORK/$3-q5" ] || "$GLASS" prepare 7scenes --raw "$WORK/$3-raw" --out "$WORK/$3-q5" "${PREP[@]}" --query-every 5
+    cp "$WORK/$3-q5/metadata/test.pkl" "$WORK/$3-q5/metadata/val.pkl"
+    built+=("$3-q5")
+}
+if wanted tour6; then more_walks 7 tour-more proto-tour6; fi
+if wanted tour14; then more_walks 14 tour-more14 proto-tour14; fi
 if wanted rk; then
     split_track 600 "$WORK/proto-rk-raw/redkitchen" "$SHARED/data/real/7scenes-redkitchen-100-699/camera-intrinsics.txt" \
         "$SHARED/data/real/7scenes-redkitchen" "$SHARED/data/real/7scenes-redkitchen-100-699"

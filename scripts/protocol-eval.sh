@@ -15,7 +15,8 @@
 #    WORK/eval-tour-tight-EPOCH/, WORK/eval-tour-plain-EPOCH/), and for t-tour-glass-zoom /
 #    t-tour-glass-nozoom at ZOOM_EPOCH / NOZOOM_EPOCH (to WORK/eval-tour-zoom-EPOCH/, ...), and
 #    for t-tour-glass-s1 / t-tour-glass-256 at S1_EPOCH / R256_EPOCH, and for t-tour6-glass-lr /
-#    t-tour6-glass-lr2 at TOUR6_EPOCH / TOUR6_LR2_EPOCH (trained at stride 2, scored at it);
+#    t-tour6-glass-lr2 at TOUR6_EPOCH / TOUR6_LR2_EPOCH, and for t-tour6-glass-c /
+#    t-tour14-glass-c at TOUR6_C_EPOCH / TOUR14_C_EPOCH (trained at stride 2, scored at it);
 # 5. t-rk-glass-c at RK_C_EPOCH (default its last; epoch N is the schedule's 34+N) as in 3.
 # Reports go to WORK/eval-EPOCH/<run>-<data>.{txt,json} (the tour runs' to WORK/eval-tour-EPOCH/,
 # t-tour-glass-c's to WORK/eval-tour-c-EPOCH/, t-rk-glass-c's to WORK/eval-rk-c-EPOCH/).
@@ -76,6 +77,8 @@ tour_run t-tour-glass-s1 s1 "${S1_EPOCH:-$(last_epoch t-tour-glass-s1)}"
 tour_run t-tour-glass-256 256 "${R256_EPOCH:-$(last_epoch t-tour-glass-256)}"
 tour_run t-tour6-glass-lr tour6 "${TOUR6_EPOCH:-$(last_epoch t-tour6-glass-lr)}"
 tour_run t-tour6-glass-lr2 tour6-lr2 "${TOUR6_LR2_EPOCH:-$(last_epoch t-tour6-glass-lr2)}"
+tour_run t-tour6-glass-c tour6-c "${TOUR6_C_EPOCH:-$(last_epoch t-tour6-glass-c)}"
+tour_run t-tour14-glass-c tour14-c "${TOUR14_C_EPOCH:-$(last_epoch t-tour14-glass-c)}"
 rk_c_epoch="${RK_C_EPOCH:-$(last_epoch t-rk-glass-c)}"
 if [ "$rk_c_epoch" != 0 ]; then
     out="$WORK/eval-rk-c-$rk_c_epoch"

@@ -50,6 +50,8 @@
 #   WORK/t-tour6-glass-lr2 (only when named in RUNS) the same at lr 2e-4 x0.85
 #   WORK/t-tour6-glass-c (only when named in RUNS) t-tour6-glass-lr's epoch 10 (15,000 steps, lr
 #                        down to 1.6e-5) taken on with --init at lr 1e-4 x0.9, seed 7406
+#   WORK/t-tour14-glass-c (only when named in RUNS) the same on 13 training walks (proto-tour14-q5:
+#                        walks 1, 2, 4-14; walk 3 held out): t-tour6-glass-c is its plain recipe
 # lr 1e-3 (x0.95 per epoch), validation on 40 pairs of the held-out walk / frames 600-699.
 #   bash scripts/protocol-train.sh [WORK_DIR] [EPOCHS]    (default runs/, 60 epochs or $EPOCHS; reruns resume)
 #   RUNS="t-tour-glass t-tour-matr" bash scripts/protocol-train.sh    (only those runs)
@@ -139,11 +141,16 @@ LR=1.2e-4 INIT="$tight6" train t-tour6-glass-lr demo-tiny-glass-tight proto-tour
     --epoch-pairs 1500 --lr-decay 0.8 --seed 7403 &
 LR=2e-4 INIT="$tight6" train t-tour6-glass-lr2 demo-tiny-glass-tight proto-tour6-q5 \
     --epoch-pairs 1500 --lr-decay 0.85 --seed 7403 &
-# t-tour6-glass-lr's epoch 10 taken on at a higher, slower-decaying lr.
-case " $RUNS " in *" t-tour6-glass-c "*)
-    [ -f "$WORK/t-tour6-glass-lr/epoch-010.safetensors" ] ||
-        { echo "t-tour6-glass-c starts from $WORK/t-tour6-glass-lr/epoch-010.safetensors: train t-tour6-glass-lr first" >&2; exit 2; } ;;
-esac
+# t-tour6-glass-lr's epoch 10 taken on at a higher, slower-decaying lr: on the 6 training walks
+# (t-tour6-glass-c) and on 13 (t-tour14-glass-c, SETS=tour14 bash scripts/protocol-data.sh).
+for run in t-tour6-glass-c t-tour14-glass-c; do
+    case " $RUNS " in *" $run "*)
+        [ -f "$WORK/t-tour6-glass-lr/epoch-010.safetensors" ] ||
+            { echo "$run starts from $WORK/t-tour6-glass-lr/epoch-010.safetensors: train t-tour6-glass-lr first" >&2; exit 2; } ;;
+    esac
+done
 LR=1e-4 INIT="$WORK/t-tour6-glass-lr/epoch-010.safetensors" train t-tour6-glass-c demo-tiny-glass-tight \
     proto-tour6-q5 --epoch-pairs 1500 --lr-decay 0.9 --seed 7406 &
+LR=1e-4 INIT="$WORK/t-tour6-glass-lr/epoch-010.safetensors" train t-tour14-glass-c demo-tiny-glass-tight \
+    proto-tour14-q5 --epoch-pairs 1500 --lr-decay 0.9 --seed 7406 &
 wait

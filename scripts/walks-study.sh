@@ -43,12 +43,26 @@ for split in dev trainsub; do
     score start "$start" "$split"
     score bundle crates/glass/assets/demo-tiny-glass.safetensors "$split"
 done
-for run in t-tour-glass-nozoom t-tour6-glass t-tour6-glass-lr t-tour6-glass-lr2 t-tour6-glass-c; do
+for run in t-tour-glass-nozoom t-tour6-glass t-tour6-glass-lr t-tour6-glass-lr2 t-tour6-glass-c t-tour14-glass-c; do
     for epoch in $EPOCHS; do
         weights="$WORK/$run/$(printf 'epoch-%03d.safetensors' "$epoch")"
         [ -f "$weights" ] || continue
         for split in dev trainsub; do score "$run-$epoch" "$weights" "$split"; done
     done
+done
+# Weight averages (`glass average`) of five consecutive epochs of a run, FIRST..LAST.
+average() { # RUN FIRST LAST
+    local name="$1-avg$2-$3" files=() e
+    for e in $(seq "$2" "$3"); do
+        files+=("$WORK/$1/$(printf 'epoch-%03d.safetensors' "$e")")
+        [ -f "${files[-1]}" ] || return 0
+    done
+    [ -f "$OUT/$name.safetensors" ] || "$GLASS" average "${files[@]}" --out "$OUT/$name.safetensors"
+    for split in dev trainsub; do score "$name" "$OUT/$name.safetensors" "$split"; done
+}
+for run in t-tour6-glass-c t-tour14-glass-c; do
+    average "$run" 2 6
+    average "$run" 4 8
 done
 # What the start's and the bundle's dev failures have in common: RR by the share of the view on
 # its three largest planes and by the query image's texture (Pillow reads the images).

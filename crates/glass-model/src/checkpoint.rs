@@ -286,6 +286,82 @@ pub fn save(model: &Matr, path: &Path) -> Result<()> {
     write_tensor_file(path, &tensors, metadata)
 }
 
+/// The element-wise mean of several checkpoints' tensors: a uniform weight average of the epochs
+/// of one run (or of runs from one start), whose noise from step to step the mean cancels.
+/// Float tensors are summed in f64; every file must hold the same names and shapes as the first,
+/// and integer tensors must be equal in all of them. The first problem names its file.
+pub fn average_tensors(files: &[(&Path, &TensorFile)]) -> Result<BTreeMap<String, Tensor>> {
+    let Some(&(first_path, first)) = files.first() else {
+        return Err(ModelError::Input("no checkpoint to average".into()));
+    };
+    for &(path, file) in &files[1..] {
+        if let Some(name) = first
+            .tensors
+            .keys()
+            .find(|k| !file.tensors.contains_key(*k))
+        {
+            return Err(ckpt_err(
+                path,
+                format!(
+                    "tensor {name} of {} is missing: another network?",
+                    first_path.display()
+                ),
+            ));
+        }
+        if let Some(name) = file
+            .tensors
+            .keys()
+            .find(|k| !first.tensors.contains_key(*k))
+        {
+            return Err(ckpt_err(
+                path,
+                format!(
+                    "tensor {name} is not in {}: another network?",
+                    first_path.display()
+                ),
+            ));
+        }
+    }
+    let mut mean = BTreeMap::new();
+    for (name, t0) in &first.tensors {
+        let integer = t0.kind() == Kind::Int64;
+        let mut sum = t0.to_kind(Kind::Double);
+        for &(path, file) in &files[1..] {
+            let t = &file.tensors[name];
+            if t.size() != t0.size() || t.kind() != t0.kind() {
+                return Err(ckpt_err(
+                    path,
+                    format!(
+                        "tensor {name}: {:?} {:?}, but {:?} {:?} in {}",
+                        t.kind(),
+                        t.size(),
+                        t0.kind(),
+                        t0.size(),
+                        first_path.display()
+                    ),
+                ));
+            }
+            if integer && !t.equal(t0) {
+                return Err(ckpt_err(
+                    path,
+                    format!(
+                        "integer tensor {name} differs from {}'s",
+                        first_path.display()
+                    ),
+                ));
+            }
+            sum += t.to_kind(Kind::Double);
+        }
+        let value = if integer {
+            t0.shallow_clone()
+        } else {
+            (sum / files.len() as f64).to_kind(Kind::Float)
+        };
+        mean.insert(name.clone(), value);
+    }
+    Ok(mean)
+}
+
 /// The config embedded in a checkpoint's metadata.
 pub fn embedded_config(file: &TensorFile, path: &Path) -> Result<MatrConfig> {
     let text = file.metadata.get(CONFIG_KEY).ok_or_else(|| {
@@ -429,6 +505,71 @@ mod tests {
         bytes.extend_from_slice(header.as_bytes());
         bytes.extend_from_slice(data);
         bytes
+    }
+
+    fn tensor_file(tensors: &[(&str, Tensor)]) -> TensorFile {
+        TensorFile {
+            tensors: tensors
+                .iter()
+                .map(|(n, t)| (n.to_string(), t.shallow_clone()))
+                .collect(),
+            metadata: HashMap::new(),
+        }
+    }
+
+    #[test]
+    fn average_is_the_element_wise_mean_and_keeps_integers() {
+        let a = tensor_file(&[
+            ("w", Tensor::from_slice(&[1.0f32, 2.0, -4.0])),
+            ("n", Tensor::from_slice(&[7i64])),
+        ]);
+        let b = tensor_file(&[
+            ("w", Tensor::from_slice(&[2.0f32, 2.0, 0.5])),
+            ("n", Tensor::from_slice(&[7i64])),
+        ]);
+        let c = tensor_file(&[
+            ("w", Tensor::from_slice(&[6.0f32, 2.0, 0.5])),
+            ("n", Tensor::from_slice(&[7i64])),
+        ]);
+        let (pa, pb, pc) = (Path::new("a"), Path::new("b"), Path::new("c"));
+        let mean = average_tensors(&[(pa, &a), (pb, &b), (pc, &c)]).unwrap();
+        assert_eq!(Vec::<f32>::try_from(&mean["w"]).unwrap(), [3.0, 2.0, -1.0]);
+        assert_eq!(mean["w"].kind(), Kind::Float);
+        assert_eq!(Vec::<i64>::try_from(&mean["n"]).unwrap(), [7]);
+        // The mean of one file is the file.
+        let one = average_tensors(&[(pa, &a)]).unwrap();
+        assert!(one["w"].equal(&a.tensors["w"]));
+    }
+
+    #[test]
+    fn average_names_the_file_that_does_not_fit() {
+        let a = tensor_file(&[("w", Tensor::from_slice(&[1.0f32, 2.0]))]);
+        let shape = tensor_file(&[("w", Tensor::from_slice(&[1.0f32, 2.0, 3.0]))]);
+        let name = tensor_file(&[("v", Tensor::from_slice(&[1.0f32, 2.0]))]);
+        let extra = tensor_file(&[
+            ("w", Tensor::from_slice(&[1.0f32, 2.0])),
+            ("x", Tensor::from_slice(&[1.0f32])),
+        ]);
+        let int_a = tensor_file(&[("n", Tensor::from_slice(&[1i64]))]);
+        let int_b = tensor_file(&[("n", Tensor::from_slice(&[2i64]))]);
+        let (pa, pb) = (
+            Path::new("first.safetensors"),
+            Path::new("second.safetensors"),
+        );
+        for (other, needle) in [(&shape, "[3]"), (&name, "tensor w"), (&extra, "tensor x")] {
+            let err = average_tensors(&[(pa, &a), (pb, other)])
+                .unwrap_err()
+                .to_string();
+            assert!(
+                err.contains("second.safetensors") && err.contains(needle),
+                "{err}"
+            );
+        }
+        let err = average_tensors(&[(pa, &int_a), (pb, &int_b)])
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("integer tensor n differs"), "{err}");
+        assert!(average_tensors(&[]).is_err());
     }
 
     #[test]

@@ -3,6 +3,7 @@
 //! Exit codes: 0 success, 1 failure (the work ran but did not succeed), 2 bad input
 //! (a file or argument that cannot be used; the message names it).
 
+mod average_cmd;
 mod bench;
 mod convert_cmd;
 mod demo;
@@ -52,6 +53,8 @@ enum Command {
     Info(info_cmd::InfoArgs),
     /// Convert a 2D3D-MATR PyTorch checkpoint (.pth) into a glass checkpoint.
     ConvertCheckpoint(convert_cmd::ConvertArgs),
+    /// Average the weights of several checkpoints of one network (e.g. a run's last epochs).
+    Average(average_cmd::AverageArgs),
     /// Time a pipeline stage next to its anchor (Open3D, OpenCV) in the same run.
     Bench {
         #[command(subcommand)]
@@ -151,6 +154,7 @@ fn main() -> ExitCode {
         Command::Synth(args) => synth_cmd::run(&args),
         Command::Info(args) => info_cmd::run(&args),
         Command::ConvertCheckpoint(args) => convert_cmd::run(&args),
+        Command::Average(args) => average_cmd::run(&args),
         Command::Viz(args) => viz_cmd::run(&args),
         Command::Train(args) => train_cmd::run(&args),
         Command::Eval(args) => eval_cmd::run(&args),

@@ -566,3 +566,66 @@ fn train_overfit_fixture_prints_the_reference_columns() {
     assert_eq!(out.status.code(), Some(2), "{}", common::stderr(&out));
     assert!(common::stderr(&out).contains("matr-small"));
 }
+
+/// `glass average`: the mean of two seeded random checkpoints tensor by tensor, the average of
+/// a file with itself its exact bytes (save is canonical), and the refusals (an --out that
+/// exists, a checkpoint of another network) with one line and nothing written.
+#[test]
+fn average_writes_the_mean_of_checkpoints() {
+    let dir = tempfile::tempdir().unwrap();
+    let a = common::random_weights(&dir.path().join("a.safetensors"), "tiny-glass", 1);
+    let b = common::random_weights(&dir.path().join("b.safetensors"), "tiny-glass", 2);
+    let other = common::random_weights(&dir.path().join("tiny.safetensors"), "tiny", 3);
+    let mean = dir.path().join("mean.safetensors");
+    ok(&glass(&[
+        "average",
+        &a,
+        &b,
+        "--out",
+        mean.to_str().unwrap(),
+    ]));
+    let (ta, tb, tm) = (
+        read_tensor_file(Path::new(&a)).unwrap().tensors,
+        read_tensor_file(Path::new(&b)).unwrap().tensors,
+        read_tensor_file(&mean).unwrap().tensors,
+    );
+    assert_eq!(tm.len(), ta.len());
+    let mut differ = 0;
+    for (name, t) in &tm {
+        let want =
+            (ta[name].to_kind(tch::Kind::Double) + tb[name].to_kind(tch::Kind::Double)) / 2.0;
+        let err = (t.to_kind(tch::Kind::Double) - want)
+            .abs()
+            .max()
+            .double_value(&[]);
+        assert!(err < 1e-6, "{name}: off by {err}");
+        differ += usize::from(!ta[name].equal(&tb[name]));
+    }
+    assert!(
+        differ > 100,
+        "the two seeds differ in {differ} tensors only"
+    );
+    let same = dir.path().join("same.safetensors");
+    ok(&glass(&[
+        "average",
+        &a,
+        &a,
+        "--out",
+        same.to_str().unwrap(),
+    ]));
+    assert_eq!(std::fs::read(&same).unwrap(), std::fs::read(&a).unwrap());
+    let before = std::fs::read(&mean).unwrap();
+    common::assert_fails(
+        &["average", &a, &b, "--out", mean.to_str().unwrap()],
+        2,
+        &["exists", "--force"],
+    );
+    let fresh = dir.path().join("fresh.safetensors");
+    common::assert_fails(
+        &["average", &a, &other, "--out", fresh.to_str().unwrap()],
+        2,
+        &["tiny.safetensors"],
+    );
+    assert!(!fresh.exists());
+    assert_eq!(std::fs::read(&mean).unwrap(), before);
+}
