@@ -39,9 +39,12 @@ score() { # NAME WEIGHTS SPLIT: RR / IR / FMR at pixel stride 1
 start="$OUT/start.safetensors"
 [ -f "$start" ] || { git show f225991:crates/glass/assets/demo-tiny-glass.safetensors > "$start.tmp" &&
     mv "$start.tmp" "$start"; }
+# The bundle's reports are named by its bytes, so that a new bundle is scored afresh.
+bundled=crates/glass/assets/demo-tiny-glass.safetensors
+bundle="bundle-$(sha256sum "$bundled" | cut -c1-8)"
 for split in dev trainsub; do
     score start "$start" "$split"
-    score bundle crates/glass/assets/demo-tiny-glass.safetensors "$split"
+    score "$bundle" "$bundled" "$split"
 done
 for run in t-tour-glass-nozoom t-tour6-glass t-tour6-glass-lr t-tour6-glass-lr2 t-tour6-glass-c t-tour14-glass-c; do
     for epoch in $EPOCHS; do
@@ -67,7 +70,7 @@ done
 # What the start's and the bundle's dev failures have in common: RR by the share of the view on
 # its three largest planes and by the query image's texture (Pillow reads the images).
 glass_need_pillow
-for name in start bundle; do
+for name in start "$bundle"; do
     "$GLASS_TORCH_VENV/bin/python" -c "
 import csv, sys, numpy as np
 v = np.array([float(r['rmse_m']) for r in csv.DictReader(open(sys.argv[1]))])

@@ -294,29 +294,25 @@ pub fn average_tensors(files: &[(&Path, &TensorFile)]) -> Result<BTreeMap<String
     let Some(&(first_path, first)) = files.first() else {
         return Err(ModelError::Input("no checkpoint to average".into()));
     };
+    // The first name of `a` that `b` lacks (the maps are sorted, so the report is repeatable).
+    let missing = |a: &TensorFile, b: &TensorFile| {
+        a.tensors
+            .keys()
+            .find(|k| !b.tensors.contains_key(*k))
+            .cloned()
+    };
     for &(path, file) in &files[1..] {
-        if let Some(name) = first
-            .tensors
-            .keys()
-            .find(|k| !file.tensors.contains_key(*k))
-        {
+        let (lacks, extra) = (missing(first, file), missing(file, first));
+        if let Some(name) = lacks.or(extra) {
+            let side = if file.tensors.contains_key(&name) {
+                "is not in"
+            } else {
+                "is missing, it is in"
+            };
             return Err(ckpt_err(
                 path,
                 format!(
-                    "tensor {name} of {} is missing: another network?",
-                    first_path.display()
-                ),
-            ));
-        }
-        if let Some(name) = file
-            .tensors
-            .keys()
-            .find(|k| !first.tensors.contains_key(*k))
-        {
-            return Err(ckpt_err(
-                path,
-                format!(
-                    "tensor {name} is not in {}: another network?",
+                    "tensor {name} {side} {}: another network?",
                     first_path.display()
                 ),
             ));
