@@ -52,6 +52,10 @@
 #                        down to 1.6e-5) taken on with --init at lr 1e-4 x0.9, seed 7406
 #   WORK/t-tour14-glass-c (only when named in RUNS) the same on 13 training walks (proto-tour14-q5:
 #                        walks 1, 2, 4-14; walk 3 held out): t-tour6-glass-c is its plain recipe
+#   WORK/t-tour14-glass-d (only when named in RUNS) the model bundled by commit b173d21 (the mean
+#                        of t-tour14-glass-c epochs 4-8) taken on: --init, lr 5e-5 x0.9, seed 7407
+#   WORK/t-tour14-glass-e (only when named in RUNS) the same start at a constant lr 1e-4
+#                        (--lr-decay 1.0), seed 7408: its epochs are for averaging
 # lr 1e-3 (x0.95 per epoch), validation on 40 pairs of the held-out walk / frames 600-699.
 #   bash scripts/protocol-train.sh [WORK_DIR] [EPOCHS]    (default runs/, 60 epochs or $EPOCHS; reruns resume)
 #   RUNS="t-tour-glass t-tour-matr" bash scripts/protocol-train.sh    (only those runs)
@@ -143,14 +147,26 @@ LR=2e-4 INIT="$tight6" train t-tour6-glass-lr2 demo-tiny-glass-tight proto-tour6
     --epoch-pairs 1500 --lr-decay 0.85 --seed 7403 &
 # t-tour6-glass-lr's epoch 10 taken on at a higher, slower-decaying lr: on the 6 training walks
 # (t-tour6-glass-c) and on 13 (t-tour14-glass-c, SETS=tour14 bash scripts/protocol-data.sh).
+# Its weights are those commit 02ea577 bundled (with the stride-1 config, which holds no weight),
+# so a machine without t-tour6-glass-lr's run folder starts from the bundle.
+lr10="$WORK/t-tour6-glass-lr/epoch-010.safetensors"
+[ -f "$lr10" ] || lr10="$WORK/t-tour6-glass-lr-epoch-010.safetensors"
 for run in t-tour6-glass-c t-tour14-glass-c; do
-    case " $RUNS " in *" $run "*)
-        [ -f "$WORK/t-tour6-glass-lr/epoch-010.safetensors" ] ||
-            { echo "$run starts from $WORK/t-tour6-glass-lr/epoch-010.safetensors: train t-tour6-glass-lr first" >&2; exit 2; } ;;
-    esac
+    from_git "$run" 02ea577 crates/glass/assets/demo-tiny-glass.safetensors "$lr10"
 done
-LR=1e-4 INIT="$WORK/t-tour6-glass-lr/epoch-010.safetensors" train t-tour6-glass-c demo-tiny-glass-tight \
+LR=1e-4 INIT="$lr10" train t-tour6-glass-c demo-tiny-glass-tight \
     proto-tour6-q5 --epoch-pairs 1500 --lr-decay 0.9 --seed 7406 &
-LR=1e-4 INIT="$WORK/t-tour6-glass-lr/epoch-010.safetensors" train t-tour14-glass-c demo-tiny-glass-tight \
+LR=1e-4 INIT="$lr10" train t-tour14-glass-c demo-tiny-glass-tight \
     proto-tour14-q5 --epoch-pairs 1500 --lr-decay 0.9 --seed 7406 &
+# The model commit b173d21 bundled (the mean of t-tour14-glass-c epochs 4-8) taken on with the
+# 13 training walks: at t-tour14-glass-c's last lr, decayed (t-tour14-glass-d), and at a
+# constant lr whose epochs are averaged afterwards (t-tour14-glass-e).
+avg48="$WORK/t-tour14-glass-c-avg-4-8.safetensors"
+for run in t-tour14-glass-d t-tour14-glass-e; do
+    from_git "$run" b173d21 crates/glass/assets/demo-tiny-glass.safetensors "$avg48"
+done
+LR=5e-5 INIT="$avg48" train t-tour14-glass-d demo-tiny-glass-tight \
+    proto-tour14-q5 --epoch-pairs 1500 --lr-decay 0.9 --seed 7407 &
+LR=1e-4 INIT="$avg48" train t-tour14-glass-e demo-tiny-glass-tight \
+    proto-tour14-q5 --epoch-pairs 1500 --lr-decay 1.0 --seed 7408 &
 wait

@@ -322,7 +322,15 @@ pub fn run(args: &TrainArgs) -> Result<()> {
         started: Instant::now(),
     };
     train(&options, &mut progress)?;
-    println!("wrote {}", out.display());
+    if out.is_dir() {
+        println!("wrote {}", out.display());
+    } else {
+        // A fresh run of 0 epochs trains nothing and, without --keep-epochs, keeps nothing.
+        println!(
+            "wrote nothing: no epoch to train (--keep-epochs writes the start's weights as {}/epoch-000.safetensors)",
+            out.display()
+        );
+    }
     Ok(())
 }
 

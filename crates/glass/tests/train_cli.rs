@@ -304,6 +304,15 @@ fn train_resume_gives_the_losses_and_weights_of_a_straight_run() {
     train(&from_init, "1", &["--init", epoch1_s, "--keep-epochs"]);
     assert_same_tensors(&from_init.join("epoch-000.safetensors"), &epoch1);
     assert_eq!(log_rows(&from_init).len(), 1);
+    // --epochs 0 trains nothing: --keep-epochs keeps the start's weights as epoch 0 (how a
+    // bundle gets another config), and without it nothing is written and the output says so.
+    let zero = dir.path().join("zero");
+    train(&zero, "0", &["--init", epoch1_s, "--keep-epochs"]);
+    assert_same_tensors(&zero.join("epoch-000.safetensors"), &epoch1);
+    let nothing = dir.path().join("nothing");
+    let said = train(&nothing, "0", &["--init", epoch1_s]);
+    assert!(said.contains("wrote nothing"), "{said}");
+    assert!(!nothing.exists());
     // Another loss section (tighter fine radii) is a fine-tune of the same weights: accepted,
     // and the run's checkpoints carry the new loss.
     let mut tight = model.config().clone();
