@@ -7,7 +7,7 @@
 # same script draws): each kept epoch's RR / IR / FMR at pixel stride 1 (the bundled model's),
 # beside the start (the previous bundle) and the bundled file. The gap between the two splits is
 # how much a model has learnt its training views rather than the rooms.
-# Data: SETS="tour tour6" bash scripts/protocol-data.sh.
+# Data: SETS="tour tour6 tour14" bash scripts/protocol-data.sh.
 #   bash scripts/walks-study.sh [WORK_DIR] [EPOCHS]    (default runs/, epochs "3 6 9 12")
 # Writes WORK/walks-study/<run>-<epoch>-<split>.{txt,csv}, prints a line per run, epoch and split,
 # then the structure of the start's and the bundle's dev pairs against RR
@@ -46,27 +46,38 @@ for split in dev trainsub; do
     score start "$start" "$split"
     score "$bundle" "$bundled" "$split"
 done
-for run in t-tour-glass-nozoom t-tour6-glass t-tour6-glass-lr t-tour6-glass-lr2 t-tour6-glass-c t-tour14-glass-c; do
+for run in t-tour-glass-nozoom t-tour6-glass t-tour6-glass-lr t-tour6-glass-lr2 t-tour6-glass-c t-tour14-glass-c \
+    t-tour14-glass-d t-tour14-glass-e; do
     for epoch in $EPOCHS; do
         weights="$WORK/$run/$(printf 'epoch-%03d.safetensors' "$epoch")"
         [ -f "$weights" ] || continue
         for split in dev trainsub; do score "$run-$epoch" "$weights" "$split"; done
     done
 done
-# Weight averages (`glass average`) of five consecutive epochs of a run, FIRST..LAST.
-average() { # RUN FIRST LAST
-    local name="$1-avg$2-$3" files=() e
-    for e in $(seq "$2" "$3"); do
-        files+=("$WORK/$1/$(printf 'epoch-%03d.safetensors' "$e")")
-        [ -f "${files[-1]}" ] || return 0
+# Weight averages (`glass average`) of epochs FIRST..LAST of one run or of several runs pooled.
+average() { # NAME FIRST LAST RUN...
+    local name="$1" first="$2" last="$3" files=() e run
+    shift 3
+    for run in "$@"; do
+        for e in $(seq "$first" "$last"); do
+            files+=("$WORK/$run/$(printf 'epoch-%03d.safetensors' "$e")")
+            [ -f "${files[-1]}" ] || return 0
+        done
     done
     [ -f "$OUT/$name.safetensors" ] || "$GLASS" average "${files[@]}" --out "$OUT/$name.safetensors"
     for split in dev trainsub; do score "$name" "$OUT/$name.safetensors" "$split"; done
 }
 for run in t-tour6-glass-c t-tour14-glass-c; do
-    average "$run" 2 6
-    average "$run" 4 8
+    average "$run-avg2-6" 2 6 "$run"
+    average "$run-avg4-8" 4 8 "$run"
 done
+average t-tour14-glass-d-avg2-6 2 6 t-tour14-glass-d
+average t-tour14-glass-d-avg4-8 4 8 t-tour14-glass-d
+average t-tour14-glass-e-avg1-6 1 6 t-tour14-glass-e
+average t-tour14-glass-e-avg1-8 1 8 t-tour14-glass-e
+average t-tour14-glass-e-avg4-8 4 8 t-tour14-glass-e
+# Both runs' epochs 4-8 pooled: the bundle since this commit (with the stride-1 config).
+average t-tour14-glass-de-avg4-8 4 8 t-tour14-glass-d t-tour14-glass-e
 # What the start's and the bundle's dev failures have in common: RR by the share of the view on
 # its three largest planes and by the query image's texture (Pillow reads the images).
 glass_need_pillow
