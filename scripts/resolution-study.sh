@@ -9,7 +9,7 @@
 # file at commit fdd9517) at both strides and at stride 1 with other PnP thresholds and coarse
 # pairs. Epoch 0 of a run is its start in the run's config ("0" in EPOCHS: the bundled weights
 # at 256x192 without training).
-# Then the weight averages (scripts/analysis/average_weights.py) of the 256x192 run's epochs
+# Then the weight averages (`glass average`) of the 256x192 run's epochs
 # 14-30 (own stride) and of the no-zoom run's epochs 5-14 (at stride 1), once those epochs exist.
 # Data: scripts/protocol-data.sh (SETS=tour is enough).
 #   bash scripts/resolution-study.sh [WORK_DIR] [EPOCHS]    (default runs/, epochs "3 6 9 12")
@@ -63,7 +63,7 @@ swa() { # NAME RUN FIRST LAST [EVAL ARGS...]: the mean of those epochs' weights,
     done
     [ -f "${files[-1]}" ] || return 0
     [ -f "$WORK/$name.safetensors" ] ||
-        "$GLASS_TORCH_VENV/bin/python" scripts/analysis/average_weights.py "$WORK/$name.safetensors" "${files[@]}"
+        "$GLASS" average "${files[@]}" --out "$WORK/$name.safetensors"
     score "$name" "$WORK/$name.safetensors" "$@"
 }
 swa t-tour-glass-256-swa-14-30 t-tour-glass-256 14 30 own
