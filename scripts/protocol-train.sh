@@ -55,7 +55,11 @@
 #   WORK/t-tour14-glass-d (only when named in RUNS) the model bundled by commit b173d21 (the mean
 #                        of t-tour14-glass-c epochs 4-8) taken on: --init, lr 5e-5 x0.9, seed 7407
 #   WORK/t-tour14-glass-e (only when named in RUNS) the same start at a constant lr 1e-4
-#                        (--lr-decay 1.0), seed 7408: its epochs are for averaging
+#                        (--lr-decay 1.0), seed 7408: its epochs are for averaging (the bundle
+#                        after f87f507's took it on to epoch 24 with EPOCHS=30, stopped there)
+#   WORK/t-tour14-glass-f (only when named in RUNS) the model bundled by commit f87f507 (the mean
+#                        of t-tour14-glass-d and -e epochs 4-8) at a constant lr 1e-4, seed 7409:
+#                        its epochs are for averaging, with t-tour14-glass-e's continued
 # lr 1e-3 (x0.95 per epoch), validation on 40 pairs of the held-out walk / frames 600-699.
 #   bash scripts/protocol-train.sh [WORK_DIR] [EPOCHS]    (default runs/, 60 epochs or $EPOCHS; reruns resume)
 #   RUNS="t-tour-glass t-tour-matr" bash scripts/protocol-train.sh    (only those runs)
@@ -169,4 +173,9 @@ LR=5e-5 INIT="$avg48" train t-tour14-glass-d demo-tiny-glass-tight \
     proto-tour14-q5 --epoch-pairs 1500 --lr-decay 0.9 --seed 7407 &
 LR=1e-4 INIT="$avg48" train t-tour14-glass-e demo-tiny-glass-tight \
     proto-tour14-q5 --epoch-pairs 1500 --lr-decay 1.0 --seed 7408 &
+# The pooled mean of both runs' epochs 4-8 (commit f87f507's bundle) taken on at the constant lr.
+de48="$WORK/t-tour14-glass-de-avg-4-8.safetensors"
+from_git t-tour14-glass-f f87f507 crates/glass/assets/demo-tiny-glass.safetensors "$de48"
+LR=1e-4 INIT="$de48" train t-tour14-glass-f demo-tiny-glass-tight \
+    proto-tour14-q5 --epoch-pairs 1500 --lr-decay 1.0 --seed 7409 &
 wait

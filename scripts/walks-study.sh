@@ -47,19 +47,21 @@ for split in dev trainsub; do
     score "$bundle" "$bundled" "$split"
 done
 for run in t-tour-glass-nozoom t-tour6-glass t-tour6-glass-lr t-tour6-glass-lr2 t-tour6-glass-c t-tour14-glass-c \
-    t-tour14-glass-d t-tour14-glass-e; do
+    t-tour14-glass-d t-tour14-glass-e t-tour14-glass-f; do
     for epoch in $EPOCHS; do
         weights="$WORK/$run/$(printf 'epoch-%03d.safetensors' "$epoch")"
         [ -f "$weights" ] || continue
         for split in dev trainsub; do score "$run-$epoch" "$weights" "$split"; done
     done
 done
-# Weight averages (`glass average`) of epochs FIRST..LAST of one run or of several runs pooled.
-average() { # NAME FIRST LAST RUN...
-    local name="$1" first="$2" last="$3" files=() e run
-    shift 3
-    for run in "$@"; do
-        for e in $(seq "$first" "$last"); do
+# Weight averages (`glass average`) of epochs FIRST..LAST of one run or of several runs pooled,
+# each run named with its own range as RUN:FIRST-LAST.
+average() { # NAME RUN:FIRST-LAST...
+    local name="$1" files=() span run range e
+    shift
+    for span in "$@"; do
+        run="${span%%:*}" range="${span#*:}"
+        for e in $(seq "${range%-*}" "${range#*-}"); do
             files+=("$WORK/$run/$(printf 'epoch-%03d.safetensors' "$e")")
             [ -f "${files[-1]}" ] || return 0
         done
@@ -68,16 +70,32 @@ average() { # NAME FIRST LAST RUN...
     for split in dev trainsub; do score "$name" "$OUT/$name.safetensors" "$split"; done
 }
 for run in t-tour6-glass-c t-tour14-glass-c; do
-    average "$run-avg2-6" 2 6 "$run"
-    average "$run-avg4-8" 4 8 "$run"
+    average "$run-avg2-6" "$run:2-6"
+    average "$run-avg4-8" "$run:4-8"
 done
-average t-tour14-glass-d-avg2-6 2 6 t-tour14-glass-d
-average t-tour14-glass-d-avg4-8 4 8 t-tour14-glass-d
-average t-tour14-glass-e-avg1-6 1 6 t-tour14-glass-e
-average t-tour14-glass-e-avg1-8 1 8 t-tour14-glass-e
-average t-tour14-glass-e-avg4-8 4 8 t-tour14-glass-e
-# Both runs' epochs 4-8 pooled: the bundle since this commit (with the stride-1 config).
-average t-tour14-glass-de-avg4-8 4 8 t-tour14-glass-d t-tour14-glass-e
+average t-tour14-glass-d-avg2-6 t-tour14-glass-d:2-6
+average t-tour14-glass-d-avg4-8 t-tour14-glass-d:4-8
+average t-tour14-glass-e-avg1-6 t-tour14-glass-e:1-6
+average t-tour14-glass-e-avg1-8 t-tour14-glass-e:1-8
+average t-tour14-glass-e-avg4-8 t-tour14-glass-e:4-8
+# Both runs' epochs 4-8 pooled: commit f87f507's bundle (with the stride-1 config).
+average t-tour14-glass-de-avg4-8 t-tour14-glass-d:4-8 t-tour14-glass-e:4-8
+# t-tour14-glass-e continued at its constant lr to epoch 24, and t-tour14-glass-f (commit
+# f87f507's bundle taken on at that lr) to epoch 16: means of their late epochs, alone and
+# pooled; e 16-24 with f 10-16 is the bundle since this commit (with the stride-1 config).
+average t-tour14-glass-e-avg4-15 t-tour14-glass-e:4-15
+average t-tour14-glass-e-avg9-15 t-tour14-glass-e:9-15
+average t-tour14-glass-e-avg9-19 t-tour14-glass-e:9-19
+average t-tour14-glass-e-avg12-19 t-tour14-glass-e:12-19
+average t-tour14-glass-e-avg12-24 t-tour14-glass-e:12-24
+average t-tour14-glass-e-avg16-24 t-tour14-glass-e:16-24
+average t-tour14-glass-f-avg1-7 t-tour14-glass-f:1-7
+average t-tour14-glass-f-avg6-11 t-tour14-glass-f:6-11
+average t-tour14-glass-f-avg6-16 t-tour14-glass-f:6-16
+average t-tour14-glass-f-avg10-16 t-tour14-glass-f:10-16
+average t-tour14-glass-ef-avg9-15-1-7 t-tour14-glass-e:9-15 t-tour14-glass-f:1-7
+average t-tour14-glass-ef-avg12-24-6-16 t-tour14-glass-e:12-24 t-tour14-glass-f:6-16
+average t-tour14-glass-ef-avg16-24-10-16 t-tour14-glass-e:16-24 t-tour14-glass-f:10-16
 # What the start's and the bundle's dev failures have in common: RR by the share of the view on
 # its three largest planes and by the query image's texture (Pillow reads the images).
 glass_need_pillow
