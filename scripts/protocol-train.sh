@@ -55,8 +55,8 @@
 #   WORK/t-tour14-glass-d (only when named in RUNS) the model bundled by commit b173d21 (the mean
 #                        of t-tour14-glass-c epochs 4-8) taken on: --init, lr 5e-5 x0.9, seed 7407
 #   WORK/t-tour14-glass-e (only when named in RUNS) the same start at a constant lr 1e-4
-#                        (--lr-decay 1.0), seed 7408: its epochs are for averaging (the bundle
-#                        after f87f507's took it on to epoch 24 with EPOCHS=30, stopped there)
+#                        (--lr-decay 1.0), seed 7408: its epochs are for averaging (for the bundle
+#                        of commit 6bc65e2 it went on to epoch 24 with EPOCHS=30, stopped there)
 #   WORK/t-tour14-glass-f (only when named in RUNS) the model bundled by commit f87f507 (the mean
 #                        of t-tour14-glass-d and -e epochs 4-8) at a constant lr 1e-4, seed 7409:
 #                        its epochs are for averaging, with t-tour14-glass-e's continued
