@@ -1,6 +1,7 @@
 # Sourced by scripts/protocol-data.sh and scripts/diagnose-synth.sh: the 7-Scenes raw trees their
 # runs train and test on, built from rendered rooms and frame folders by symlinks; and by the
-# dev-split studies (resolution-study.sh, rotation-study.sh) for reading eval's tables.
+# dev-split studies (resolution-study.sh, rotation-study.sh, walks-study.sh) for reading eval's
+# tables and averaging a run's epochs.
 
 # SYNTH_DIR's rooms (`glass synth` output) as a 7-Scenes raw tree RAW: walk 3 of each room is
 # its test sequence, every other walk trains as a scene of its own (`<room>` walk 1, `<room>-w2`
@@ -50,4 +51,21 @@ split_track() { # CUT SCENE_DIR INTRINSICS FRAME_DIR...
 # matches NAME (a grep -E pattern), e.g. report_mean out.txt 'Registration Recall'.
 report_mean() { # REPORT NAME
     grep -E "$2" "$1" | awk -F'|' '{print $(NF-1)}' | tr -d ' '
+}
+
+# The mean of the weights of the epochs named by the RUN:FIRST-LAST spans (the epoch files
+# WORK/RUN/epoch-NNN.safetensors, inclusive ranges, each span its own run) written to OUT with
+# `glass average` (the binary GLASS); an OUT already there is kept. Fails, writing nothing, while
+# a named epoch is missing (a run not that far yet), so callers skip that mean.
+average_epochs() { # GLASS WORK OUT RUN:FIRST-LAST...
+    local glass="$1" work="$2" out="$3" files=() span run range e
+    shift 3
+    for span in "$@"; do
+        run="${span%%:*}" range="${span#*:}"
+        for e in $(seq "${range%-*}" "${range#*-}"); do
+            files+=("$work/$run/$(printf 'epoch-%03d.safetensors' "$e")")
+            [ -f "${files[-1]}" ] || return 1
+        done
+    done
+    [ -f "$out" ] || "$glass" average "${files[@]}" --out "$out"
 }

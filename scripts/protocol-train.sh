@@ -56,10 +56,12 @@
 #                        of t-tour14-glass-c epochs 4-8) taken on: --init, lr 5e-5 x0.9, seed 7407
 #   WORK/t-tour14-glass-e (only when named in RUNS) the same start at a constant lr 1e-4
 #                        (--lr-decay 1.0), seed 7408: its epochs are for averaging (for the bundle
-#                        of commit 6bc65e2 it went on to epoch 24 with EPOCHS=30, stopped there)
+#                        of commit 6bc65e2 it went on to epoch 24 with EPOCHS=30, stopped there;
+#                        for the next bundle on to epoch 38 with EPOCHS=40)
 #   WORK/t-tour14-glass-f (only when named in RUNS) the model bundled by commit f87f507 (the mean
 #                        of t-tour14-glass-d and -e epochs 4-8) at a constant lr 1e-4, seed 7409:
-#                        its epochs are for averaging, with t-tour14-glass-e's continued
+#                        its epochs are for averaging, with t-tour14-glass-e's continued (to
+#                        epoch 16 for commit 6bc65e2's bundle, to 30 for the next)
 # lr 1e-3 (x0.95 per epoch), validation on 40 pairs of the held-out walk / frames 600-699.
 #   bash scripts/protocol-train.sh [WORK_DIR] [EPOCHS]    (default runs/, 60 epochs or $EPOCHS; reruns resume)
 #   RUNS="t-tour-glass t-tour-matr" bash scripts/protocol-train.sh    (only those runs)

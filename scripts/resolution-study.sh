@@ -56,14 +56,9 @@ for run in t-tour-glass-nozoom t-tour-glass-s1 t-tour-glass-256 t-tour-glass-256
     done
 done
 swa() { # NAME RUN FIRST LAST [EVAL ARGS...]: the mean of those epochs' weights, scored
-    local name="$1" run="$2" first="$3" last="$4" files=() epoch
+    local name="$1" run="$2" first="$3" last="$4"
     shift 4
-    for epoch in $(seq "$first" "$last"); do
-        files+=("$WORK/$run/$(printf 'epoch-%03d.safetensors' "$epoch")")
-    done
-    [ -f "${files[-1]}" ] || return 0
-    [ -f "$WORK/$name.safetensors" ] ||
-        "$GLASS" average "${files[@]}" --out "$WORK/$name.safetensors"
+    average_epochs "$GLASS" "$WORK" "$WORK/$name.safetensors" "$run:$first-$last" || return 0
     score "$name" "$WORK/$name.safetensors" "$@"
 }
 swa t-tour-glass-256-swa-14-30 t-tour-glass-256 14 30 own

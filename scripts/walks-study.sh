@@ -56,17 +56,10 @@ for run in t-tour-glass-nozoom t-tour6-glass t-tour6-glass-lr t-tour6-glass-lr2 
 done
 # Weight averages (`glass average`) of epochs FIRST..LAST of one run or of several runs pooled,
 # each run named with its own range as RUN:FIRST-LAST.
-average() { # NAME RUN:FIRST-LAST...
-    local name="$1" files=() span run range e
+average() { # NAME RUN:FIRST-LAST...: the mean of those epochs (once they all exist), scored
+    local name="$1"
     shift
-    for span in "$@"; do
-        run="${span%%:*}" range="${span#*:}"
-        for e in $(seq "${range%-*}" "${range#*-}"); do
-            files+=("$WORK/$run/$(printf 'epoch-%03d.safetensors' "$e")")
-            [ -f "${files[-1]}" ] || return 0
-        done
-    done
-    [ -f "$OUT/$name.safetensors" ] || "$GLASS" average "${files[@]}" --out "$OUT/$name.safetensors"
+    average_epochs "$GLASS" "$WORK" "$OUT/$name.safetensors" "$@" || return 0
     for split in dev trainsub; do score "$name" "$OUT/$name.safetensors" "$split"; done
 }
 for run in t-tour6-glass-c t-tour14-glass-c; do
@@ -96,6 +89,15 @@ average t-tour14-glass-f-avg10-16 t-tour14-glass-f:10-16
 average t-tour14-glass-ef-avg9-15-1-7 t-tour14-glass-e:9-15 t-tour14-glass-f:1-7
 average t-tour14-glass-ef-avg12-24-6-16 t-tour14-glass-e:12-24 t-tour14-glass-f:6-16
 average t-tour14-glass-ef-avg16-24-10-16 t-tour14-glass-e:16-24 t-tour14-glass-f:10-16
+# Both taken on at the constant lr to e's epoch 38 and f's 30 (commit after 1991a0e): means of
+# the new epochs, of their later halves, and of everything since e 16 / f 10, alone and pooled.
+average t-tour14-glass-e-avg25-38 t-tour14-glass-e:25-38
+average t-tour14-glass-e-avg30-38 t-tour14-glass-e:30-38
+average t-tour14-glass-f-avg17-30 t-tour14-glass-f:17-30
+average t-tour14-glass-f-avg22-30 t-tour14-glass-f:22-30
+average t-tour14-glass-ef-avg25-38-17-30 t-tour14-glass-e:25-38 t-tour14-glass-f:17-30
+average t-tour14-glass-ef-avg30-38-22-30 t-tour14-glass-e:30-38 t-tour14-glass-f:22-30
+average t-tour14-glass-ef-avg16-38-10-30 t-tour14-glass-e:16-38 t-tour14-glass-f:10-30
 # What the start's and the bundle's dev failures have in common: RR by the share of the view on
 # its three largest planes and by the query image's texture (Pillow reads the images).
 glass_need_pillow
