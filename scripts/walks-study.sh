@@ -75,7 +75,7 @@ average t-tour14-glass-e-avg4-8 t-tour14-glass-e:4-8
 average t-tour14-glass-de-avg4-8 t-tour14-glass-d:4-8 t-tour14-glass-e:4-8
 # t-tour14-glass-e continued at its constant lr to epoch 24, and t-tour14-glass-f (commit
 # f87f507's bundle taken on at that lr) to epoch 16: means of their late epochs, alone and
-# pooled; e 16-24 with f 10-16 is the bundle since this commit (with the stride-1 config).
+# pooled; e 16-24 with f 10-16 was commit 6bc65e2's bundle (with the stride-1 config).
 average t-tour14-glass-e-avg4-15 t-tour14-glass-e:4-15
 average t-tour14-glass-e-avg9-15 t-tour14-glass-e:9-15
 average t-tour14-glass-e-avg9-19 t-tour14-glass-e:9-19
@@ -89,8 +89,9 @@ average t-tour14-glass-f-avg10-16 t-tour14-glass-f:10-16
 average t-tour14-glass-ef-avg9-15-1-7 t-tour14-glass-e:9-15 t-tour14-glass-f:1-7
 average t-tour14-glass-ef-avg12-24-6-16 t-tour14-glass-e:12-24 t-tour14-glass-f:6-16
 average t-tour14-glass-ef-avg16-24-10-16 t-tour14-glass-e:16-24 t-tour14-glass-f:10-16
-# Both taken on at the constant lr to e's epoch 38 and f's 30 (commit after 1991a0e): means of
+# Both taken on at the constant lr to e's epoch 38 and f's 30 (commit 25cb78a): means of
 # the new epochs, of their later halves, and of everything since e 16 / f 10, alone and pooled.
+# e 30-38 with f 22-30 is the bundle since commit 25cb78a (with the stride-1 config).
 average t-tour14-glass-e-avg25-38 t-tour14-glass-e:25-38
 average t-tour14-glass-e-avg30-38 t-tour14-glass-e:30-38
 average t-tour14-glass-f-avg17-30 t-tour14-glass-f:17-30
