@@ -9,6 +9,8 @@
 //! - [`prefetch`]: samples built by a worker thread ahead of the step;
 //! - [`run`]: a training run with its run folder (checkpoints, optimiser state, log, resume),
 //!   validated every epoch with the paper's metrics; [`log`]: its `log.csv` and curves;
+//! - [`reliability`]: the calibrated success probability of a registration (P(RMSE < 0.1 m)
+//!   from its inliers, scores and pose spread), stored in the checkpoint;
 //! - [`overfit`]: the one-pair learning curve of the reference training fixture.
 //!
 //! One optimisation step is `glass_model::step::gradients` and `glass_model::optim::Adam`.
@@ -19,6 +21,7 @@ pub mod log;
 pub mod overfit;
 pub mod pipeline;
 pub mod prefetch;
+pub mod reliability;
 pub mod run;
 pub mod sample;
 pub mod schedule;

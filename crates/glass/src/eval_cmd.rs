@@ -22,6 +22,7 @@ use crate::BadInput;
 use glass_train::pipeline::{
     evaluate_sample, oracle_metrics, pnp_options, Registration, SampleEvaluation,
 };
+use glass_train::reliability::{read_calibration, Calibration, Outcome, ReliabilityTable, Signals};
 use glass_train::sample::{build_sample, SampleOptions};
 
 #[derive(Debug, clap::Args)]
@@ -111,6 +112,18 @@ pub struct EvalArgs {
     /// camera's; a pass without a pose keeps the last one). PIR stays the first pass's
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..=10))]
     pub passes: u64,
+    /// Call a pair reliable when its success probability is at least P, for the reliability
+    /// table (weights with a calibration only) [default: the calibration's threshold].
+    #[arg(long, value_name = "P")]
+    pub reliable_threshold: Option<f64>,
+}
+
+/// Bad input unless `p` is a probability.
+pub fn check_probability(flag: &str, p: f64) -> Result<()> {
+    if !(0.0..=1.0).contains(&p) {
+        return Err(BadInput(format!("{flag} {p}: must be in [0, 1]")).into());
+    }
+    Ok(())
 }
 
 /// The evaluation of one split.
@@ -128,6 +141,10 @@ pub struct Evaluation {
     /// Mean seconds per pair in the network and in PnP-RANSAC.
     pub network_s: f64,
     pub pnp_s: f64,
+    /// With a calibration: every pair's success probability, in the order of `pairs`.
+    pub probabilities: Option<Vec<f64>>,
+    /// With a calibration: predicted against observed success.
+    pub reliability: Option<ReliabilityTable>,
 }
 
 /// One evaluated pair's inputs and matcher output, beside its [`PairMetrics`].
@@ -142,16 +159,22 @@ pub struct PairRow {
     pub pnp_inliers: usize,
     /// The estimated pose, when PnP-RANSAC found one.
     pub cloud_to_camera: Option<Se3>,
+    /// What the registration says about itself (`None` without a pose).
+    pub signals: Option<Signals>,
 }
 
 /// `--pairs-csv`: one row per pair; the error and pose columns are empty where no pose was
-/// estimated. The pose is one column of 12 space-separated numbers, `[R | t]` row-major.
+/// estimated. The pose is one column of 12 space-separated numbers, `[R | t]` row-major. The
+/// registration's [`Signals`] follow (empty without a pose: what `glass calibrate` fits on),
+/// then the success probability where the weights carry a calibration.
 fn pairs_csv(eval: &Evaluation) -> String {
     let mut out = String::from(
         "scene,image_file,cloud_file,overlap,inlier_ratio,correspondences,pnp_inliers,\
-         registered,rmse_m,rre_deg,rte_m,cloud_to_camera\n",
+         registered,rmse_m,rre_deg,rte_m,cloud_to_camera,",
     );
-    for (row, m) in eval.pair_rows.iter().zip(&eval.pairs) {
+    out.push_str(SIGNAL_COLUMNS);
+    out.push_str(",success_probability\n");
+    for (i, (row, m)) in eval.pair_rows.iter().zip(&eval.pairs).enumerate() {
         let errors = m.registration.map_or(",,".to_string(), |r| {
             format!("{:.5},{:.4},{:.5}", r.rmse_m, r.rre_deg, r.rte_m)
         });
@@ -163,8 +186,12 @@ fn pairs_csv(eval: &Evaluation) -> String {
                 .collect::<Vec<_>>()
                 .join(" ")
         });
+        let probability = eval
+            .probabilities
+            .as_ref()
+            .map_or(String::new(), |p| format!("{:.4}", p[i]));
         out.push_str(&format!(
-            "{},{},{},{:.4},{:.5},{},{},{},{errors},{pose}\n",
+            "{},{},{},{:.4},{:.5},{},{},{},{errors},{pose},{},{probability}\n",
             m.scene,
             row.image_file,
             row.cloud_file,
@@ -173,9 +200,34 @@ fn pairs_csv(eval: &Evaluation) -> String {
             row.correspondences,
             row.pnp_inliers,
             u8::from(m.registered()),
+            signal_cells(row.signals.as_ref()),
         ));
     }
     out
+}
+
+/// The signal columns of `--pairs-csv`, in [`signal_cells`]' order (read back by
+/// `glass calibrate`).
+pub const SIGNAL_COLUMNS: &str = "signal_inliers,signal_inlier_ratio,signal_mean_inlier_score,\
+     signal_rms_reprojection_px,signal_pose_spread_m,signal_inlier_pixel_spread,\
+     signal_bootstrap_spread_m,signal_tight_inlier_ratio";
+
+/// One pair's signal cells (empty without a pose), at full f64 precision so that a fit from
+/// the CSV gives the probabilities eval computes.
+fn signal_cells(signals: Option<&Signals>) -> String {
+    signals.map_or(",,,,,,,".to_string(), |s| {
+        format!(
+            "{},{},{},{},{},{},{},{}",
+            s.inliers,
+            s.inlier_ratio,
+            s.mean_inlier_score,
+            s.rms_reprojection_px,
+            s.pose_spread_m,
+            s.inlier_pixel_spread,
+            s.bootstrap_spread_m,
+            s.tight_inlier_ratio
+        )
+    })
 }
 
 fn correspondences_csv(r: &Registration) -> String {
@@ -233,6 +285,11 @@ pub struct EvalOptions<'a> {
     pub lens_focal_px: Option<f64>,
     /// Registrations per pair, each after the first from the last pose (`register_again`).
     pub passes: usize,
+    /// The weights' reliability calibration: each pair's success probability and the
+    /// reliability table.
+    pub calibration: Option<&'a Calibration>,
+    /// Call a pair reliable at this probability [default: the calibration's threshold].
+    pub reliable_threshold: Option<f64>,
 }
 
 /// Evaluates `model` on the split of `bench` that `o` names, with a progress bar.
@@ -246,6 +303,8 @@ pub fn evaluate(model: &Matr, bench: &MatrBenchmark, o: &EvalOptions<'_>) -> Res
         oracle,
         lens_focal_px,
         passes,
+        calibration,
+        reliable_threshold,
     } = *o;
     let start = Instant::now();
     let mut pairs = read_splits(bench, split)?;
@@ -282,6 +341,7 @@ pub fn evaluate(model: &Matr, bench: &MatrBenchmark, o: &EvalOptions<'_>) -> Res
             identity,
             ..
         } = evaluate_sample(model, &sample, &pair.scene_name, pnp, None, passes)?;
+        let signals = Signals::of(&registration, &sample.intrinsics, pnp);
         pair_rows.push(PairRow {
             image_file: pair.image_file.clone(),
             cloud_file: pair.cloud_file.clone(),
@@ -289,6 +349,7 @@ pub fn evaluate(model: &Matr, bench: &MatrBenchmark, o: &EvalOptions<'_>) -> Res
             correspondences: registration.correspondences.pixels.len(),
             pnp_inliers: registration.pose.as_ref().map_or(0, |p| p.inlier_count),
             cloud_to_camera: registration.pose.as_ref().ok().map(|p| p.cloud_to_camera),
+            signals,
         });
         network_s += registration.network_s;
         pnp_s += registration.pnp_s;
@@ -320,7 +381,25 @@ pub fn evaluate(model: &Matr, bench: &MatrBenchmark, o: &EvalOptions<'_>) -> Res
         metrics.push(m);
     }
     bar.finish_and_clear();
+    let outcomes: Vec<Outcome> = pair_rows
+        .iter()
+        .zip(&metrics)
+        .map(|(row, m)| Outcome {
+            signals: row.signals,
+            success: m.registered(),
+        })
+        .collect();
+    let probabilities = calibration.map(|c| {
+        outcomes
+            .iter()
+            .map(|o| c.probability(o.signals.as_ref()))
+            .collect()
+    });
+    let reliability = calibration
+        .map(|c| ReliabilityTable::of(c, &outcomes, reliable_threshold.unwrap_or(c.threshold)));
     Ok(Evaluation {
+        probabilities,
+        reliability,
         report: EvaluationReport::from_pairs(&metrics),
         oracle: oracle.then(|| EvaluationReport::from_pairs(&oracle_pairs)),
         identity: FixedPoseBaseline::of(&identity_errors).expect("at least one pair"),
@@ -340,6 +419,13 @@ fn report_json(eval: &Evaluation) -> String {
         serde_json::to_value(eval.identity).expect("the baseline holds numbers");
     if let Some(oracle) = &eval.oracle {
         json["oracle"] = serde_json::to_value(&oracle.mean).expect("the report holds numbers");
+    }
+    if let Some(table) = &eval.reliability {
+        let mut t = serde_json::to_value(table).expect("the table holds numbers");
+        t["precision"] = table.precision().into();
+        t["recall"] = table.recall().into();
+        t["failures_flagged"] = table.failures_flagged().into();
+        json["reliability"] = t;
     }
     serde_json::to_string_pretty(&json).expect("a JSON value")
 }
@@ -404,6 +490,18 @@ pub fn run(args: &EvalArgs) -> Result<()> {
             .with_context(|| format!("creating --dump-correspondences {}", dir.display()))?;
     }
     let pnp = pnp_options(args.opencv_pnp, args.seed, args.pnp_threshold_px);
+    let calibration = read_calibration(&args.weights).map_err(|e| BadInput(e.to_string()))?;
+    if let Some(t) = args.reliable_threshold {
+        if calibration.is_none() {
+            return Err(BadInput(format!(
+                "--reliable-threshold: {} carries no reliability calibration (glass calibrate \
+                 writes one)",
+                args.weights.display()
+            ))
+            .into());
+        }
+        check_probability("--reliable-threshold", t)?;
+    }
     let eval = evaluate(
         &model,
         &bench,
@@ -416,6 +514,8 @@ pub fn run(args: &EvalArgs) -> Result<()> {
             oracle: args.oracle,
             lens_focal_px: args.lens_focal_px,
             passes: args.passes as usize,
+            calibration: calibration.as_ref(),
+            reliable_threshold: args.reliable_threshold,
         },
     )?;
     println!(
@@ -451,6 +551,17 @@ pub fn run(args: &EvalArgs) -> Result<()> {
             pct(m.rre_median_deg, " deg"),
             pct(m.rte_median_m, " m")
         );
+    }
+    match &eval.reliability {
+        Some(table) => println!(
+            "\nCalibration of the success probability (the weights' logistic fit) on these \
+             pairs:\n{}",
+            table.to_markdown()
+        ),
+        None => println!(
+            "\nThese weights carry no reliability calibration: no success probability \
+             (`glass calibrate` fits one from `--pairs-csv` files)."
+        ),
     }
     if let Some(path) = &args.json {
         write_atomic(path, report_json(&eval).as_bytes())?;

@@ -1,10 +1,12 @@
 //! `glass`: image-to-point-cloud registration (GLASS) from the command line.
 //!
 //! Exit codes: 0 success, 1 failure (the work ran but did not succeed), 2 bad input
-//! (a file or argument that cannot be used; the message names it).
+//! (a file or argument that cannot be used; the message names it), 3 a pose that is not
+//! reliable (`glass register --fail-unreliable`).
 
 mod average_cmd;
 mod bench;
+mod calibrate_cmd;
 mod convert_cmd;
 mod demo;
 mod demo_register;
@@ -53,6 +55,9 @@ enum Command {
     Info(info_cmd::InfoArgs),
     /// Convert a 2D3D-MATR PyTorch checkpoint (.pth) into a glass checkpoint.
     ConvertCheckpoint(convert_cmd::ConvertArgs),
+    /// Fit the success probability of a registration on evaluated pairs (eval --pairs-csv) and
+    /// store it with the weights.
+    Calibrate(calibrate_cmd::CalibrateArgs),
     /// Average the weights of several checkpoints of one network (e.g. a run's last epochs).
     Average(average_cmd::AverageArgs),
     /// Time a pipeline stage next to its anchor (Open3D, OpenCV) in the same run.
@@ -147,6 +152,11 @@ pub(crate) fn read_image(flag: &str, path: &std::path::Path) -> anyhow::Result<i
 #[error("{0}")]
 pub struct BadInput(pub String);
 
+/// A pose was found but is not reliable, and the user asked for a failure then (exit code 3).
+#[derive(Debug, thiserror::Error)]
+#[error("{0}")]
+pub struct Unreliable(pub String);
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
@@ -155,6 +165,7 @@ fn main() -> ExitCode {
         Command::Info(args) => info_cmd::run(&args),
         Command::ConvertCheckpoint(args) => convert_cmd::run(&args),
         Command::Average(args) => average_cmd::run(&args),
+        Command::Calibrate(args) => calibrate_cmd::run(&args),
         Command::Viz(args) => viz_cmd::run(&args),
         Command::Train(args) => train_cmd::run(&args),
         Command::Eval(args) => eval_cmd::run(&args),
@@ -174,7 +185,9 @@ fn main() -> ExitCode {
         Ok(()) => ExitCode::SUCCESS,
         Err(err) => {
             eprintln!("error: {}", one_line(&chain_text(&err)));
-            if is_bad_input(&err) {
+            if err.chain().any(|cause| cause.is::<Unreliable>()) {
+                ExitCode::from(3)
+            } else if is_bad_input(&err) {
                 ExitCode::from(2)
             } else {
                 ExitCode::from(1)

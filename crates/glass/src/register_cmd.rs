@@ -17,11 +17,12 @@ use rand_chacha::ChaCha8Rng;
 use tch::Device;
 
 use crate::pictures::{match_picture, projection_overlay, BAD_MATCH, GOOD_MATCH};
-use crate::BadInput;
+use crate::{BadInput, Unreliable};
 use glass_geometry::Se3;
 use glass_train::pipeline::{
     lens_window, network_image, pnp_options, register_again, register_from_guess, zoom_image,
 };
+use glass_train::reliability::{read_calibration, verdict, Signals};
 
 /// Fewer cloud points than this after voxelisation cannot fill the coarse nodes.
 const MIN_CLOUD_POINTS: usize = 100;
@@ -79,6 +80,15 @@ pub struct RegisterArgs {
     /// Print one JSON line instead of the text report.
     #[arg(long)]
     pub json: bool,
+    /// Call the pose reliable when its success probability (P(RMSE < 0.1 m), from the
+    /// calibration stored with the weights: `glass calibrate`) is at least P [default: the
+    /// calibration's threshold, chosen for precision].
+    #[arg(long, value_name = "P")]
+    pub reliable_threshold: Option<f64>,
+    /// Exit with code 3 when the pose is not reliable (after writing the report and files),
+    /// for scripts; weights without a calibration always count as not reliable then.
+    #[arg(long)]
+    pub fail_unreliable: bool,
     /// libtorch CPU threads.
     #[arg(long, default_value_t = 2)]
     pub threads: i32,
@@ -128,6 +138,11 @@ pub fn run(args: &RegisterArgs) -> Result<()> {
     };
     let model = checkpoint::load(&args.weights, Device::Cpu)
         .map_err(|e| BadInput(format!("--weights: {e}")))?;
+    let calibration =
+        read_calibration(&args.weights).map_err(|e| BadInput(format!("--weights: {e}")))?;
+    if let Some(p) = args.reliable_threshold {
+        crate::eval_cmd::check_probability("--reliable-threshold", p)?;
+    }
     let config = model.config().clone();
     let image = crate::read_image("--image", &args.image)?;
     let k = Intrinsics::read(&args.intrinsics).map_err(|e| BadInput(e.to_string()))?;
@@ -222,6 +237,21 @@ pub fn run(args: &RegisterArgs) -> Result<()> {
     let overlay = projection_overlay(&image, &cloud, &pose.cloud_to_camera, &k, voxel_m as f64);
     write_png_rgb(args.out.join("projection.png"), &overlay)?;
 
+    let signals = Signals::of(&registration, &net_k, &pnp);
+    let threshold = args
+        .reliable_threshold
+        .or(calibration.as_ref().map(|c| c.threshold));
+    let probability = calibration
+        .as_ref()
+        .map(|c| c.probability(signals.as_ref()));
+    let reliable = matches!((probability, threshold), (Some(p), Some(t)) if p >= t);
+    let verdict_text = match (probability, threshold) {
+        (Some(p), Some(t)) => verdict(signals.as_ref(), p, t),
+        _ => "no success probability: these weights carry no reliability calibration (glass \
+              calibrate fits one)"
+            .to_string(),
+    };
+
     let m = pose.cloud_to_camera.matrix();
     let q = pose.cloud_to_camera.quaternion();
     let t = [m[(0, 3)], m[(1, 3)], m[(2, 3)]];
@@ -236,7 +266,12 @@ pub fn run(args: &RegisterArgs) -> Result<()> {
             "translation_m": t,
             "inliers": pose.inlier_count,
             "correspondences": c.pixels.len(),
-            "confidence": pose.confidence,
+            "ransac_confidence": pose.confidence,
+            "success_probability": probability,
+            "reliable": reliable,
+            "reliable_threshold": threshold,
+            "verdict": verdict_text,
+            "signals": signals,
             "network_s": registration.network_s,
             "pnp_s": registration.pnp_s,
             "seconds": seconds,
@@ -255,7 +290,7 @@ pub fn run(args: &RegisterArgs) -> Result<()> {
             q.w, q.i, q.j, q.k, t[0], t[1], t[2]
         );
         println!(
-            "{} inliers of {} correspondences, RANSAC confidence {:.4}; {:.2} s (network {:.2} s, PnP {:.1} ms)",
+            "{} inliers of {} correspondences (RANSAC's stopping confidence {:.4}); {:.2} s (network {:.2} s, PnP {:.1} ms)",
             pose.inlier_count,
             c.pixels.len(),
             pose.confidence,
@@ -268,6 +303,10 @@ pub fn run(args: &RegisterArgs) -> Result<()> {
             args.out.display(),
             args.out.display()
         );
+        println!("{verdict_text}");
+    }
+    if args.fail_unreliable && !reliable {
+        return Err(Unreliable(format!("the pose is not reliable: {verdict_text}")).into());
     }
     Ok(())
 }
