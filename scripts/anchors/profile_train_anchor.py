@@ -4,7 +4,7 @@ steps of pytorch_matr.py's `--train` step (forward, losses, backward, Adam) afte
 steps, on one thread; prints the ops by self CPU time (totals over the STEPS steps).
 
 Usage: profile_train_anchor.py DIR [--steps 3] [--rows 35]
-DIR is an anchor input folder of `glass bench train` (scripts/profile-anchor-train.sh keeps one).
+DIR is an anchor input folder of `glass bench train` (scripts/studies/profile-anchor-train.sh keeps one).
 """
 
 import argparse

@@ -21,7 +21,7 @@ the clouds are written per pair (linked with --zoom). Then
 `glass eval --data OUT --split SPLIT` scores the moved pairs, and because the ground truth moved
 with the cloud its RR is that of the composed pose.
 
-    ~/.cache/glass/torch-2.13.0/bin/python scripts/analysis/transform_bench.py BENCH SPLIT OUT \\
+    ~/.cache/glass/torch-2.13.0/bin/python scripts/studies/analysis/transform_bench.py BENCH SPLIT OUT \\
         (--offset X,Y,Z | --pose-csv PAIRS.csv | --rotate DEG [--seed S] | --zoom Z)
         (a Python with numpy)
 """

@@ -1,17 +1,17 @@
 #!/usr/bin/env bash
-# The image-zoom fine-tune against the plain one (scripts/protocol-train.sh, runs
+# The image-zoom fine-tune against the plain one (scripts/recipes/protocol-train.sh, runs
 # t-tour-glass-zoom and t-tour-glass-nozoom; t-tour-glass-zoom-black is t-tour-glass-zoom as
 # commit b1f48a1 ran it, with black borders around its zoomed-out images, when its folder is
 # there) on the development split (200 queries of the held-out walk that are not test images,
-# scripts/analysis/dev_split.py): each kept epoch's RR and IR at the network's own lens and with
+# scripts/studies/analysis/dev_split.py): each kept epoch's RR and IR at the network's own lens and with
 # every query zoomed by 5 % out (in a black border, and in one of the image's mean colour) and
-# in (scripts/analysis/transform_bench.py --zoom), beside the start (the bundled model's file at
+# in (scripts/studies/analysis/transform_bench.py --zoom), beside the start (the bundled model's file at
 # commit fdd9517), and the start with `glass eval --lens-focal-px` on the zoomed queries.
-# Data: scripts/protocol-data.sh (SETS=tour is enough).
-#   bash scripts/zoom-study.sh [WORK_DIR] [EPOCHS]    (default runs/, epochs "3 6 9 12 15 18")
+# Data: scripts/recipes/protocol-data.sh (SETS=tour is enough).
+#   bash scripts/studies/zoom-study.sh [WORK_DIR] [EPOCHS]    (default runs/, epochs "3 6 9 12 15 18")
 # Writes WORK/zoom-study/<run>-<epoch>-<lens>.{txt,csv} and prints a line per run and epoch.
 set -euo pipefail
-ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)"
 cd "$ROOT"
 source scripts/env.sh
 glass_need_release_binary
@@ -20,14 +20,14 @@ EPOCHS="${2:-3 6 9 12 15 18}"
 OUT="$WORK/zoom-study"
 mkdir -p "$OUT"
 glass_need_pillow
-"$GLASS_TORCH_VENV/bin/python" scripts/analysis/dev_split.py "$WORK/proto-tour-q5" "$WORK/proto-tour" --pairs 200
+"$GLASS_TORCH_VENV/bin/python" scripts/studies/analysis/dev_split.py "$WORK/proto-tour-q5" "$WORK/proto-tour" --pairs 200
 for z in 0.95 1.05; do
     [ -d "$OUT/dev-zoom-$z" ] ||
-        "$GLASS_TORCH_VENV/bin/python" scripts/analysis/transform_bench.py "$WORK/proto-tour-q5" dev \
+        "$GLASS_TORCH_VENV/bin/python" scripts/studies/analysis/transform_bench.py "$WORK/proto-tour-q5" dev \
             "$OUT/dev-zoom-$z" --zoom "$z"
 done
 [ -d "$OUT/dev-zoom-0.95-mean" ] ||
-    "$GLASS_TORCH_VENV/bin/python" scripts/analysis/transform_bench.py "$WORK/proto-tour-q5" dev \
+    "$GLASS_TORCH_VENV/bin/python" scripts/studies/analysis/transform_bench.py "$WORK/proto-tour-q5" dev \
         "$OUT/dev-zoom-0.95-mean" --zoom 0.95 --fill mean
 start="$WORK/t-tour-glass-tight-epoch-006.safetensors"
 if [ ! -f "$start" ]; then

@@ -8,7 +8,7 @@ scale of the least-squares affine map from true projections to matched pixels, b
 of the map from true projections to the projections under the identity pose (the cloud's frame
 taken as the camera's: how much larger or smaller the cloud looks from its own frame).
 
-    ~/.cache/glass/torch-2.13.0/bin/python scripts/analysis/match_bias.py BENCH SPLIT DUMP \\
+    ~/.cache/glass/torch-2.13.0/bin/python scripts/studies/analysis/match_bias.py BENCH SPLIT DUMP \\
         [--width 128] [--inliers] [--pairs-csv PAIRS.csv] [--compare BENCH2 DUMP2] [--depth-check N]
         [--verbose]
 

@@ -1,8 +1,8 @@
-"""The README's tables of the 7-Scenes-protocol runs, from the reports `glass eval --json` wrote
-(scripts/protocol-eval.sh): one row per report with the model's means, then the identity pose
+"""The tables (docs/experiments.md, docs/training.md) of the 7-Scenes-protocol runs, from the reports `glass eval --json` wrote
+(scripts/recipes/protocol-eval.sh): one row per report with the model's means, then the identity pose
 and, when the report has it (`--oracle`), the ground-truth pairs through the same PnP-RANSAC.
 
-    python3 scripts/analysis/protocol_table.py "LABEL=runs/eval-34/t-rk-glass-proto-rk-q5-val.json" ...
+    python3 scripts/studies/analysis/protocol_table.py "LABEL=runs/eval-34/t-rk-glass-proto-rk-q5-val.json" ...
 
 A report given as "+LABEL=PATH" adds its model row alone (another run on the same pairs).
 """

@@ -1,12 +1,12 @@
 """Learning curves of `glass train` runs, with axes and legends, from their log.csv files.
 
 `glass train` draws `curves.png` into each run folder itself (no text: the binary carries no
-font); this script draws the README's figure from the same `log.csv` columns: the train
+font); this script draws the figures of docs/ from the same `log.csv` columns: the train
 losses (total, coarse, fine) and the validation loss per epoch on the left, the validation
 PIR, IR, FMR and RR (%) on the right, one row of panels per run.
 
     python3 -m venv ~/.cache/glass/plot && ~/.cache/glass/plot/bin/pip install matplotlib
-    ~/.cache/glass/plot/bin/python scripts/analysis/plot_curves.py OUT.png \
+    ~/.cache/glass/plot/bin/python scripts/studies/analysis/plot_curves.py OUT.png \
         "Red Kitchen 0-599 -> 600-699=runs/t-rk-glass/log.csv" \
         "synthetic walks 1-2 -> walk 3=runs/t-synth-glass/log.csv"
 """

@@ -1,9 +1,9 @@
 #!/usr/bin/env bash
-# Finer pixels for fine matching (scripts/protocol-train.sh: t-tour-glass-s1 at pixel stride 1
+# Finer pixels for fine matching (scripts/recipes/protocol-train.sh: t-tour-glass-s1 at pixel stride 1
 # in the image patches; t-tour-glass-256 and t-tour-glass-256-lr4 at a 256x192 network image,
 # lr 2e-4 and 4e-4; t-tour-glass-nozoom is t-tour-glass-s1's plain recipe on the same steps) on
 # the development split (200 queries of the held-out walk that are not test images,
-# scripts/analysis/dev_split.py): each kept epoch's RR, IR and FMR at the network's own pixel
+# scripts/studies/analysis/dev_split.py): each kept epoch's RR, IR and FMR at the network's own pixel
 # stride, the plain run also at stride 1 (`glass eval --patch-stride 1`), the 256x192 runs also
 # at a 16 px PnP threshold (the 8 px of 128x96 in angle), beside the start (the bundled model's
 # file at commit fdd9517) at both strides and at stride 1 with other PnP thresholds and coarse
@@ -11,20 +11,20 @@
 # at 256x192 without training).
 # Then the weight averages (`glass average`) of the 256x192 run's epochs
 # 14-30 (own stride) and of the no-zoom run's epochs 5-14 (at stride 1), once those epochs exist.
-# Data: scripts/protocol-data.sh (SETS=tour is enough).
-#   bash scripts/resolution-study.sh [WORK_DIR] [EPOCHS]    (default runs/, epochs "3 6 9 12")
+# Data: scripts/recipes/protocol-data.sh (SETS=tour is enough).
+#   bash scripts/studies/resolution-study.sh [WORK_DIR] [EPOCHS]    (default runs/, epochs "3 6 9 12")
 # Writes WORK/resolution-study/<run>-<epoch>-<setting>.{txt,csv}, prints a line per run and epoch.
 set -euo pipefail
-ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)"
 cd "$ROOT"
 source scripts/env.sh
-source scripts/protocol-lib.sh
+source scripts/recipes/protocol-lib.sh
 glass_need_release_binary
 WORK="${1:-runs}"
 EPOCHS="${2:-3 6 9 12}"
 OUT="$WORK/resolution-study"
 mkdir -p "$OUT"
-"$GLASS_TORCH_VENV/bin/python" scripts/analysis/dev_split.py "$WORK/proto-tour-q5" "$WORK/proto-tour" --pairs 200
+"$GLASS_TORCH_VENV/bin/python" scripts/studies/analysis/dev_split.py "$WORK/proto-tour-q5" "$WORK/proto-tour" --pairs 200
 start="$WORK/t-tour-glass-tight-epoch-006.safetensors"
 if [ ! -f "$start" ]; then
     git show fdd9517:crates/glass/assets/demo-tiny-glass.safetensors > "$start.tmp"

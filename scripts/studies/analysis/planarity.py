@@ -7,7 +7,7 @@ surface variation l0 / (l0 + l1 + l2) of their covariance (0 on a plane, 1/3 for
 scatter). It prints, per benchmark, the median surface variation and the share of points
 under 0.01 (flat) and over 0.05 (edges, corners, clutter).
 
-    ~/.cache/glass/torch-2.13.0/bin/python scripts/analysis/planarity.py runs/proto-synth runs/proto-rk
+    ~/.cache/glass/torch-2.13.0/bin/python scripts/studies/analysis/planarity.py runs/proto-synth runs/proto-rk
 """
 
 import argparse

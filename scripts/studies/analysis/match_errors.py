@@ -7,7 +7,7 @@ median; with --pairs-csv (`glass eval --pairs-csv` of any run on the split), the
 pairs that did not register, in bands.
 
     glass eval --weights W --data BENCH --split dev --max-pairs 60 --dump-correspondences DUMP
-    ~/.cache/glass/torch-2.13.0/bin/python scripts/analysis/match_errors.py BENCH dev DUMP \
+    ~/.cache/glass/torch-2.13.0/bin/python scripts/studies/analysis/match_errors.py BENCH dev DUMP \
         [--width 128] [--pairs-csv PAIRS.csv]
 """
 

@@ -8,22 +8,22 @@
 #   WORK/d-interleaved  the three roaming walks, every 4th block of 25 frames held out
 #   WORK/d-tour-room    `glass synth --shared-tour`: walks 1-2 (500 frames each) train, walk 3 held out
 # and, for each held-out set, how close its views are to the training views
-# (scripts/analysis/view_coverage.py), also per room of the protocol data when it is there.
+# (scripts/studies/analysis/view_coverage.py), also per room of the protocol data when it is there.
 # Roaming walks of one room look at different walls, so
 # their held-out walk is a new view of the room, not a 7-Scenes-like second pass.
-#   bash scripts/diagnose-synth.sh [WORK_DIR] [EPOCHS]   (default runs/, 5 epochs)
-# Needs WORK/proto-rk-q5 (scripts/protocol-data.sh). Reruns skip finished steps.
+#   bash scripts/studies/diagnose-synth.sh [WORK_DIR] [EPOCHS]   (default runs/, 5 epochs)
+# Needs WORK/proto-rk-q5 (scripts/recipes/protocol-data.sh). Reruns skip finished steps.
 set -euo pipefail
-ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)"
 cd "$ROOT"
 source scripts/env.sh
-source scripts/protocol-lib.sh
+source scripts/recipes/protocol-lib.sh
 glass_need_release_binary
 WORK="${1:-runs}"
 EPOCHS="${2:-5}"
 SHARED="${GLASS_SHARED_DIR:-$ROOT/../shared}"
 PREP=(--voxel-m 0.05 --overlap-tolerance-m 0.075 --query-every 5)
-[ -d "$WORK/proto-rk-q5" ] || { echo "run scripts/protocol-data.sh first ($WORK/proto-rk-q5 missing)" >&2; exit 2; }
+[ -d "$WORK/proto-rk-q5" ] || { echo "run scripts/recipes/protocol-data.sh first ($WORK/proto-rk-q5 missing)" >&2; exit 2; }
 name=synth-000
 
 # FILE's frame into RAW_SEQ_DIR, by symlink.
@@ -62,20 +62,20 @@ prepare tour-room-raw tour-room-q5 test-as-val
 PY="${GLASS_TORCH_VENV:-$HOME/.cache/glass/torch-2.13.0}/bin/python"
 K1="$SHARED/data/real/7scenes-redkitchen" K2="$SHARED/data/real/7scenes-redkitchen-100-699"
 R="$WORK/one-room/$name" W="$WORK/one-walk/$name" I="$WORK/interleaved-raw" T="$WORK/tour-room/$name"
-"$PY" scripts/analysis/view_coverage.py \
+"$PY" scripts/studies/analysis/view_coverage.py \
     "Red Kitchen 0-599 -> 600-699" "$K1/frame-*.pose.txt,$K2/frame-*.pose.txt" 0:600 "$K2/frame-*.pose.txt" 600:700 \
     "roaming walks 1-2 -> walk 3" "$R/seq-01/frame-*.pose.txt,$R/seq-02/frame-*.pose.txt" 0:1000 "$R/seq-03/frame-*.pose.txt" 0:1000 \
     "one roaming walk 0-599 -> 600-699" "$W/seq-01/frame-*.pose.txt" 0:600 "$W/seq-01/frame-*.pose.txt" 600:700 \
     "roaming walks, every 4th block held out" "$I/*/seq-01/frame-*.pose.txt" 0:1000 "$I/*/seq-02/frame-*.pose.txt" 0:1000 \
     "shared tour walks 1-2 -> walk 3" "$T/seq-01/frame-*.pose.txt,$T/seq-02/frame-*.pose.txt" 0:1000 "$T/seq-03/frame-*.pose.txt" 0:1000
 
-# The same per room of the protocol data (scripts/protocol-data.sh), where it is there.
+# The same per room of the protocol data (scripts/recipes/protocol-data.sh), where it is there.
 rooms=()
 for r in "$WORK"/synth-train/synth-* "$WORK"/tour-train/synth-*; do
     [ -d "$r/seq-03" ] || continue
     rooms+=("$(basename "$(dirname "$r")")/$(basename "$r")" "$r/seq-01/frame-*.pose.txt,$r/seq-02/frame-*.pose.txt" 0:1000 "$r/seq-03/frame-*.pose.txt" 0:1000)
 done
-[ ${#rooms[@]} -eq 0 ] || "$PY" scripts/analysis/view_coverage.py "${rooms[@]}"
+[ ${#rooms[@]} -eq 0 ] || "$PY" scripts/studies/analysis/view_coverage.py "${rooms[@]}"
 
 train() { # RUN DATA
     local out="$WORK/$1" resume=()

@@ -6,7 +6,7 @@ the version a rule picks without the truth (most PnP inliers; highest share of P
 the correspondences). RR as `glass eval` reports it: the mean over scenes of each scene's share
 of pairs with RMSE < 0.1 m (and, beside it, the share of all pairs).
 
-    python3 scripts/analysis/pick_pose.py NAME=PAIRS.csv NAME=PAIRS.csv ...    (the first: the baseline)
+    python3 scripts/studies/analysis/pick_pose.py NAME=PAIRS.csv NAME=PAIRS.csv ...    (the first: the baseline)
 """
 
 import argparse

@@ -8,7 +8,7 @@ threshold, and counts the pairs within 5 deg / 10 cm and 10 deg / 30 cm of the g
 Also prints the share of correspondences within 2 and 4 px of their true projection.
 
     glass eval --weights W --data BENCH --split all --dump-correspondences DUMP
-    ~/.cache/glass/anchors/bin/python scripts/analysis/pnp_threshold_sweep.py BENCH DUMP \
+    ~/.cache/glass/anchors/bin/python scripts/studies/analysis/pnp_threshold_sweep.py BENCH DUMP \
         [--width 128] [--thresholds 1.5,3,5,8]
 
 BENCH: the prepared benchmark (metadata/*.pkl, data/*/camera-intrinsics.txt); the split order

@@ -6,7 +6,7 @@ writes BENCH_Q5/metadata/dev.pkl: N of the other queries (seeded draw, in their 
 so that `glass eval --split dev` scores settings such as the PnP threshold on images that the
 reported test numbers never use (same walk and fragments: the protocol's validation sequence).
 
-    ~/.cache/glass/torch-2.13.0/bin/python scripts/analysis/dev_split.py BENCH_Q5 BENCH_TEST \
+    ~/.cache/glass/torch-2.13.0/bin/python scripts/studies/analysis/dev_split.py BENCH_Q5 BENCH_TEST \
         [--pairs 200] [--seed 0]      (a Python with numpy: the pickles hold arrays)
 
 --train-sample N also writes BENCH_Q5/metadata/trainsub.pkl: N training pairs (seeded draw),

@@ -1,9 +1,9 @@
 #!/usr/bin/env python3
-"""The README's table of the one-pair learning curves: ours (glass train --overfit-fixture,
+"""The table (docs/experiments.md) of the one-pair learning curves: ours (glass train --overfit-fixture,
 WORK/ours_lr{1e-3,1e-4}.csv) beside the reference's (FIXTURE/overfit_lr{1e-3,1e-4}.csv), at the
 steps that have the evaluation columns among 0, 100, 200, 300 (and every 25 with --all).
 
-    python3 scripts/analysis/overfit_table.py WORK FIXTURE [--all]
+    python3 scripts/studies/analysis/overfit_table.py WORK FIXTURE [--all]
 """
 
 import csv

@@ -1,4 +1,4 @@
-# Sourced by scripts/protocol-data.sh and scripts/diagnose-synth.sh: the 7-Scenes raw trees their
+# Sourced by scripts/recipes/protocol-data.sh and scripts/studies/diagnose-synth.sh: the 7-Scenes raw trees their
 # runs train and test on, built from rendered rooms and frame folders by symlinks; and by the
 # dev-split studies (resolution-study.sh, rotation-study.sh, walks-study.sh) for reading eval's
 # tables and averaging a run's epochs.

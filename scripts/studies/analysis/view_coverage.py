@@ -3,10 +3,10 @@ training frame whose optical axis is within --max-angle-deg (default 15): its ca
 distance ("none" where no training frame looks that way). Poses are 7-Scenes
 `frame-*.pose.txt` files (camera-to-world, 4x4). Groups of five arguments, one table row each:
 
-    python3 scripts/analysis/view_coverage.py LABEL TRAIN_GLOBS LO:HI HELD_OUT_GLOBS LO:HI ...
+    python3 scripts/studies/analysis/view_coverage.py LABEL TRAIN_GLOBS LO:HI HELD_OUT_GLOBS LO:HI ...
 
 GLOBS: comma-separated glob patterns; LO:HI: the frame numbers kept, LO <= n < HI
-(scripts/diagnose-synth.sh calls it on the Red Kitchen track and the synthetic walks).
+(scripts/studies/diagnose-synth.sh calls it on the Red Kitchen track and the synthetic walks).
 """
 
 import argparse

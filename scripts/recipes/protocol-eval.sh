@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
-# The tables of the 7-Scenes-protocol runs (scripts/protocol-train.sh) at one epoch, each with the
+# The tables of the 7-Scenes-protocol runs (scripts/recipes/protocol-train.sh) at one epoch, each with the
 # identity pose and the oracle (the ground-truth pairs through the same PnP-RANSAC) beside it:
-#   bash scripts/protocol-eval.sh [WORK_DIR] [EPOCH]     (default runs/, the last finished epoch)
+#   bash scripts/recipes/protocol-eval.sh [WORK_DIR] [EPOCH]     (default runs/, the last finished epoch)
 # 1. synthetic, held-out walk 3 of the training rooms: the paper's one query per fragment
 #    (proto-synth, test) and every 5th frame (proto-synth-q5, test), GLASS and its baseline;
 # 2. synthetic, rooms never seen: 4 rooms of seed 5000 (rendered and prepared here once);
@@ -21,7 +21,7 @@
 # Reports go to WORK/eval-EPOCH/<run>-<data>.{txt,json} (the tour runs' to WORK/eval-tour-EPOCH/,
 # t-tour-glass-c's to WORK/eval-tour-c-EPOCH/, t-rk-glass-c's to WORK/eval-rk-c-EPOCH/).
 set -euo pipefail
-ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)"
 cd "$ROOT"
 source scripts/env.sh
 glass_need_release_binary

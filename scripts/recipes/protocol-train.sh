@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The training runs of the 7-Scenes protocol (data: scripts/protocol-data.sh), side by side with
+# The training runs of the 7-Scenes protocol (data: scripts/recipes/protocol-data.sh), side by side with
 # one libtorch thread each (bit-reproducible; --resume continues exactly), every epoch's weights
 # kept (--keep-epochs) for the learning curves:
 #   WORK/t-synth-glass   configs/demo-tiny-glass.toml on the synthetic rooms (walks 1-2)
@@ -28,7 +28,7 @@
 #                        (--image-zoom 1.2: each training image zoomed by a seeded factor in
 #                        [1/1.2, 1.2], zoomed-out ones in a border of their mean colour; commit
 #                        b1f48a1 ran it with black borders): --init, the tight config, lr 5e-5
-#                        x0.8, seed 7403 (EPOCHS=12 as README reports it)
+#                        x0.8, seed 7403 (EPOCHS=12 as docs/experiments.md reports it)
 #   WORK/t-tour-glass-nozoom (only when named in RUNS) the same start, lr and seed without the
 #                        zoom: the plain recipe on the same steps
 #   WORK/t-tour-glass-s1 (only when named in RUNS) the same start, lr and seed at a pixel stride
@@ -63,11 +63,11 @@
 #                        its epochs are for averaging, with t-tour14-glass-e's continued (to
 #                        epoch 16 for commit 6bc65e2's bundle, to 30 for the next)
 # lr 1e-3 (x0.95 per epoch), validation on 40 pairs of the held-out walk / frames 600-699.
-#   bash scripts/protocol-train.sh [WORK_DIR] [EPOCHS]    (default runs/, 60 epochs or $EPOCHS; reruns resume)
-#   RUNS="t-tour-glass t-tour-matr" bash scripts/protocol-train.sh    (only those runs)
-#   GLASS_DEVICE=cuda bash scripts/protocol-train.sh       (on a GPU)
+#   bash scripts/recipes/protocol-train.sh [WORK_DIR] [EPOCHS]    (default runs/, 60 epochs or $EPOCHS; reruns resume)
+#   RUNS="t-tour-glass t-tour-matr" bash scripts/recipes/protocol-train.sh    (only those runs)
+#   GLASS_DEVICE=cuda bash scripts/recipes/protocol-train.sh       (on a GPU)
 set -euo pipefail
-ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)"
 cd "$ROOT"
 source scripts/env.sh
 glass_need_release_binary
@@ -141,7 +141,7 @@ LR=4e-4 INIT="$tight6" train t-tour-glass-256-lr4 demo-tiny-glass-256 proto-tour
     --epoch-pairs 1500 --lr-decay 0.9 --seed 7405 &
 LR=5e-5 INIT="$tight6" train t-tour-glass-rot demo-tiny-glass-tight proto-tour-q5 \
     --epoch-pairs 1500 --lr-decay 0.8 --seed 7403 --augment-scale 0.3 &
-# More training walks of the same rooms (SETS=tour6 bash scripts/protocol-data.sh).
+# More training walks of the same rooms (SETS=tour6 bash scripts/recipes/protocol-data.sh).
 for run in t-tour6-glass t-tour6-glass-lr t-tour6-glass-lr2; do
     from_git "$run" fdd9517 crates/glass/assets/demo-tiny-glass.safetensors "$tight6"
 done
@@ -152,7 +152,7 @@ LR=1.2e-4 INIT="$tight6" train t-tour6-glass-lr demo-tiny-glass-tight proto-tour
 LR=2e-4 INIT="$tight6" train t-tour6-glass-lr2 demo-tiny-glass-tight proto-tour6-q5 \
     --epoch-pairs 1500 --lr-decay 0.85 --seed 7403 &
 # t-tour6-glass-lr's epoch 10 taken on at a higher, slower-decaying lr: on the 6 training walks
-# (t-tour6-glass-c) and on 13 (t-tour14-glass-c, SETS=tour14 bash scripts/protocol-data.sh).
+# (t-tour6-glass-c) and on 13 (t-tour14-glass-c, SETS=tour14 bash scripts/recipes/protocol-data.sh).
 # Its weights are those commit 02ea577 bundled (with the stride-1 config, which holds no weight),
 # so a machine without t-tour6-glass-lr's run folder starts from the bundle.
 lr10="$WORK/t-tour6-glass-lr/epoch-010.safetensors"

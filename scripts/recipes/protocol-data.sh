@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # The data of the 7-Scenes-protocol runs (train and test in the same scenes, on other sequences):
-#   bash scripts/protocol-data.sh [WORK_DIR]      (default runs/)
+#   bash scripts/recipes/protocol-data.sh [WORK_DIR]      (default runs/)
 # Synthetic: 12 rooms of `glass synth --seed 1000` (3 walks of 100 frames each). Walks 1 and 2
 # train, walk 3 tests. The raw tree gives every room two scenes of one training sequence each
 # (`<room>` with walk 1, `<room>-w2` with walk 2) and walk 3 as the room's TestSplit sequence, so
@@ -10,7 +10,7 @@
 #   WORK/proto-synth      one query per block (the paper's protocol): its test split is the table.
 # Synthetic with shared tours: 4 rooms of `glass synth --seed 1000 --shared-tour` (3 walks of 500
 # frames that all tour the same stations of their room, so walk 3 views what walks 1-2 viewed,
-# as the sequences of one 7-Scenes scene do; scripts/diagnose-synth.sh shows why it matters),
+# as the sequences of one 7-Scenes scene do; scripts/studies/diagnose-synth.sh shows why it matters),
 # the same split of walks:
 #   WORK/proto-tour-q5    every 5th frame a query (training pairs; val = walk 3)
 #   WORK/proto-tour       one query per block: its test split is the table.
@@ -26,14 +26,14 @@
 #   WORK/proto-rk         one query per block (the paper's count, beside it).
 # Fragments at 5 cm voxels (the demo configs' stage-0 voxel). Each step is skipped or resumed
 # when its output exists. SETS names the data sets to build (default synth, tour and rk):
-#   SETS=tour bash scripts/protocol-data.sh     (only the shared-tour rooms)
-#   SETS=tour6 bash scripts/protocol-data.sh    (the shared-tour rooms with 6 training walks)
-#   SETS=tour14 bash scripts/protocol-data.sh   (the same with 13 training walks)
+#   SETS=tour bash scripts/recipes/protocol-data.sh     (only the shared-tour rooms)
+#   SETS=tour6 bash scripts/recipes/protocol-data.sh    (the shared-tour rooms with 6 training walks)
+#   SETS=tour14 bash scripts/recipes/protocol-data.sh   (the same with 13 training walks)
 set -euo pipefail
-ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)"
 cd "$ROOT"
 source scripts/env.sh
-source scripts/protocol-lib.sh
+source scripts/recipes/protocol-lib.sh
 glass_need_release_binary
 WORK="${1:-runs}"
 SHARED="${GLASS_SHARED_DIR:-$ROOT/../shared}"

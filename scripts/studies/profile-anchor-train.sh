@@ -3,9 +3,9 @@
 # `glass bench train`'s train_step_matr_small line): keeps the input folder that the bench hands
 # its anchor, then runs scripts/anchors/profile_train_anchor.py on it (torch.profiler, one thread,
 # ops by self CPU time over 3 steps).
-#   bash scripts/profile-anchor-train.sh [ROWS]      (default 35 rows)
+#   bash scripts/studies/profile-anchor-train.sh [ROWS]      (default 35 rows)
 set -euo pipefail
-ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)"
 cd "$ROOT"
 source scripts/env.sh
 glass_need_release_binary

@@ -2,11 +2,11 @@
 # The one-pair learning curves of the training-parity fixture, ours beside the reference's:
 # `glass train --overfit-fixture` fits the matr-small pair from the matr-small weights for 300
 # Adam updates at lr 1e-3 and at lr 1e-4 (one libtorch thread each, side by side, as the fixture's
-# runs were made), then prints the README's table (coarse / fine loss, PIR and fine IR at steps 0,
+# runs were made), then prints the table of docs/experiments.md (coarse / fine loss, PIR and fine IR at steps 0,
 # 100, 200, 300, ours and the reference's overfit_lr*.csv).
-#   bash scripts/overfit-fixture.sh [WORK_DIR] [STEPS]   (default runs/overfit, 300; ~35 minutes)
+#   bash scripts/studies/overfit-fixture.sh [WORK_DIR] [STEPS]   (default runs/overfit, 300; ~35 minutes)
 set -euo pipefail
-ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)"
 cd "$ROOT"
 source scripts/env.sh
 glass_need_release_binary
@@ -20,4 +20,4 @@ for lr in 1e-3 1e-4; do
         --out "$WORK/ours_lr$lr.csv" > "$WORK/lr$lr.log" 2>&1 &
 done
 wait
-"$GLASS_TORCH_VENV/bin/python" scripts/analysis/overfit_table.py "$WORK" "$FIXTURE"
+"$GLASS_TORCH_VENV/bin/python" scripts/studies/analysis/overfit_table.py "$WORK" "$FIXTURE"

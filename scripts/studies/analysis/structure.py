@@ -10,7 +10,7 @@ query's grey image (0-255 scale) at the network's 128x96: low on plain painted w
 `glass eval --pairs-csv` file of the same split gives each pair's registered flag; the summary
 is RR by bins of plane3 and of texture.
 
-    ~/.cache/glass/torch-2.13.0/bin/python scripts/analysis/structure.py BENCH SPLIT PAIRS.csv \\
+    ~/.cache/glass/torch-2.13.0/bin/python scripts/studies/analysis/structure.py BENCH SPLIT PAIRS.csv \\
         [--width 128] [--seed 0] [--csv OUT.csv]
 """
 

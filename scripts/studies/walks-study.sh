@@ -1,28 +1,28 @@
 #!/usr/bin/env bash
-# More training walks of the same rooms (scripts/protocol-train.sh: t-tour6-glass and
+# More training walks of the same rooms (scripts/recipes/protocol-train.sh: t-tour6-glass and
 # t-tour6-glass-lr on proto-tour6-q5, walks 1, 2 and 4-7; t-tour-glass-nozoom, the same start,
 # config, lr and seed on walks 1-2, is t-tour6-glass's plain recipe on the same steps) on the
 # development split (200 queries of the held-out walk 3 that are not test images,
-# scripts/analysis/dev_split.py) and on 200 training pairs of walks 1-2 (the trainsub split the
+# scripts/studies/analysis/dev_split.py) and on 200 training pairs of walks 1-2 (the trainsub split the
 # same script draws): each kept epoch's RR / IR / FMR at pixel stride 1 (the bundled model's),
 # beside the start (the previous bundle) and the bundled file. The gap between the two splits is
 # how much a model has learnt its training views rather than the rooms.
-# Data: SETS="tour tour6 tour14" bash scripts/protocol-data.sh.
-#   bash scripts/walks-study.sh [WORK_DIR] [EPOCHS]    (default runs/, epochs "3 6 9 12")
+# Data: SETS="tour tour6 tour14" bash scripts/recipes/protocol-data.sh.
+#   bash scripts/studies/walks-study.sh [WORK_DIR] [EPOCHS]    (default runs/, epochs "3 6 9 12")
 # Writes WORK/walks-study/<run>-<epoch>-<split>.{txt,csv}, prints a line per run, epoch and split,
 # then the structure of the start's and the bundle's dev pairs against RR
-# (scripts/analysis/structure.py).
+# (scripts/studies/analysis/structure.py).
 set -euo pipefail
-ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)"
 cd "$ROOT"
 source scripts/env.sh
-source scripts/protocol-lib.sh
+source scripts/recipes/protocol-lib.sh
 glass_need_release_binary
 WORK="${1:-runs}"
 EPOCHS="${2:-3 6 9 12}"
 OUT="$WORK/walks-study"
 mkdir -p "$OUT"
-"$GLASS_TORCH_VENV/bin/python" scripts/analysis/dev_split.py "$WORK/proto-tour-q5" "$WORK/proto-tour" \
+"$GLASS_TORCH_VENV/bin/python" scripts/studies/analysis/dev_split.py "$WORK/proto-tour-q5" "$WORK/proto-tour" \
     --pairs 200 --train-sample 200
 score() { # NAME WEIGHTS SPLIT: RR / IR / FMR at pixel stride 1
     local name="$1" weights="$2" split="$3" report
@@ -110,6 +110,6 @@ print(f'$name dev RMSE (m): median {np.median(v):.3f}, 75th percentile '
       f'{np.percentile(v, 75, method=\"lower\"):.3f}, 90th {np.percentile(v, 90, method=\"lower\"):.3f}')
 " "$OUT/$name-dev.csv"
     echo "== $name: dev RR by structure"
-    "$GLASS_TORCH_VENV/bin/python" scripts/analysis/structure.py "$WORK/proto-tour-q5" dev \
+    "$GLASS_TORCH_VENV/bin/python" scripts/studies/analysis/structure.py "$WORK/proto-tour-q5" dev \
         "$OUT/$name-dev.csv" --csv "$OUT/$name-dev-structure.csv"
 done

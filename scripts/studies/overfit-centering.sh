@@ -3,9 +3,9 @@
 # 1e-3, 200 steps): the demo baseline config (configs/demo-tiny.toml) as it is and with the
 # features centred; prints the coarse / fine circle losses every 25 steps of both (about 3
 # minutes on 2 cores).
-#   bash scripts/overfit-centering.sh [WORK_DIR]     (default: a temporary folder)
+#   bash scripts/studies/overfit-centering.sh [WORK_DIR]     (default: a temporary folder)
 set -euo pipefail
-ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)"
 cd "$ROOT"
 source scripts/env.sh
 glass_need_release_binary
