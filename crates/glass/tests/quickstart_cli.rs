@@ -58,12 +58,7 @@ fn flag_value<'a>(words: &[&'a str], flag: &str) -> Option<&'a str> {
 fn promised_files(block: &[String]) -> Vec<PathBuf> {
     let mut files = Vec::new();
     for line in block {
-        let words: Vec<&str> = line
-            .split('#')
-            .next()
-            .unwrap()
-            .split_whitespace()
-            .collect();
+        let words: Vec<&str> = line.split('#').next().unwrap().split_whitespace().collect();
         if words.first() != Some(&"glass") || words.get(1) == Some(&"()") {
             continue;
         }
@@ -104,7 +99,12 @@ fn the_readme_quickstart_runs_as_written() {
     let root = repo_root();
     let readme = std::fs::read_to_string(root.join("README.md")).expect("README.md");
     let block = quickstart_block(&readme);
-    for command in ["glass prepare", "glass register", "glass eval", "glass train"] {
+    for command in [
+        "glass prepare",
+        "glass register",
+        "glass eval",
+        "glass train",
+    ] {
         assert!(
             block.iter().any(|l| l.starts_with(command)),
             "the quickstart runs `{command}`"
