@@ -10,6 +10,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::dinov2::Dinov2Config;
+use crate::efficientnet::LiteNormalization;
 use crate::error::{config_err, ModelError, Result};
 use crate::layers::norm::group_norm_groups;
 
@@ -61,6 +62,11 @@ pub struct GlassConfig {
     pub gdc: GdcConfig,
     /// DINOv2 features fused into the coarse image features.
     pub dino: DinoConfig,
+    /// ImageNet-trained EfficientNet-Lite0 features fused into the coarse image features (in
+    /// the slot of DINOv2, whose weights cannot be had here). Absent = off, and then not
+    /// written, so the configs embedded in older checkpoints read and write as before.
+    #[serde(skip_serializing_if = "EfficientNetConfig::is_off_default")]
+    pub efficientnet: EfficientNetConfig,
 }
 
 /// `model.glass.lge`.
@@ -183,6 +189,38 @@ impl Default for DinoConfig {
             input_width: 644,
             freeze: true,
         }
+    }
+}
+
+/// `model.glass.efficientnet`: EfficientNet-Lite0's stride-8 and stride-16 maps, each through a
+/// 1x1 conv onto the coarse map's width, added to the coarse image map (see
+/// [`crate::model::Matr::image_stage`]). Weights: `glass train --efficientnet FILE`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct EfficientNetConfig {
+    /// On or off (needs RGB input).
+    pub enabled: bool,
+    /// Keep the encoder's weights out of the optimiser (true); false fine-tunes them (its
+    /// BatchNorms stay in eval mode either way, see [`crate::efficientnet`]).
+    pub freeze: bool,
+    /// How the encoder's pixel values are made from the RGB image.
+    pub normalization: LiteNormalization,
+}
+
+impl Default for EfficientNetConfig {
+    fn default() -> Self {
+        Self {
+            enabled: false,
+            freeze: true,
+            normalization: LiteNormalization::TfLite,
+        }
+    }
+}
+
+impl EfficientNetConfig {
+    /// True for the default (off) section, which is left out of written configs.
+    pub fn is_off_default(&self) -> bool {
+        *self == Self::default()
     }
 }
 
@@ -549,7 +587,7 @@ impl FineLossConfig {
 
 /// Names accepted by [`MatrConfig::preset`], besides the ablation rows
 /// `<base>-m1` .. `<base>-m8` of every base preset ([`ABLATION_ROWS`]).
-pub const PRESET_NAMES: [&str; 11] = [
+pub const PRESET_NAMES: [&str; 12] = [
     "paper-7scenes",
     "paper-rgbdv2",
     "tiny",
@@ -561,16 +599,21 @@ pub const PRESET_NAMES: [&str; 11] = [
     "tiny-glass-dino",
     "demo-tiny-glass",
     "demo-tiny",
+    "demo-tiny-glass-effnet",
 ];
 
 /// The configs of the demo model and its ablation baseline (`configs/*.toml`, the tiny presets
 /// at a 5 cm stage-0 voxel), embedded so that their preset names work anywhere.
-const DEMO_CONFIGS: [(&str, &str); 2] = [
+const DEMO_CONFIGS: [(&str, &str); 3] = [
     (
         "demo-tiny-glass",
         include_str!("../../../configs/demo-tiny-glass.toml"),
     ),
     ("demo-tiny", include_str!("../../../configs/demo-tiny.toml")),
+    (
+        "demo-tiny-glass-effnet",
+        include_str!("../../../configs/demo-tiny-glass-effnet.toml"),
+    ),
 ];
 
 /// The paper's ablation table (RGB-D Scenes v2): row name and switches `[lge, gdc, gat, dino]`.
@@ -757,7 +800,8 @@ impl MatrConfig {
     /// `tiny`: 2D3D-MATR), `<base>-glass` (LGE + GDC + GAT, no DINOv2: the paper's
     /// "Ours w/o DINOv2"), `<base>-glass-dino` (all four: the paper's full model) or an
     /// ablation row `<base>-m1` .. `<base>-m8`; or the demo model's `demo-tiny-glass` and its
-    /// baseline `demo-tiny` (`configs/`).
+    /// baseline `demo-tiny`, and `demo-tiny-glass-effnet` (demo-tiny-glass with the EfficientNet-Lite0
+    /// encoder; `configs/`).
     pub fn preset(name: &str) -> Result<Self> {
         let unknown = || ModelError::ConfigFile {
             source_name: name.to_string(),
@@ -993,6 +1037,13 @@ impl MatrConfig {
                     "must not be before warmup_start_epoch = {}",
                     g.gdc.warmup_start_epoch
                 ),
+            ));
+        }
+        if g.efficientnet.enabled && self.model.image_backbone.input != ImageInput::Rgb {
+            return Err(config_err(
+                "model.glass.efficientnet.enabled",
+                true,
+                "EfficientNet-Lite0 reads RGB: set model.image_backbone.input = \"rgb\"",
             ));
         }
         if g.dino.enabled {

@@ -14,6 +14,7 @@ pub mod checkpoint;
 pub mod config;
 pub mod depth_anything;
 pub mod dinov2;
+pub mod efficientnet;
 pub mod error;
 pub mod fusion;
 pub mod gdc;

@@ -529,3 +529,75 @@ fn on_demand_fine_features_equal_the_full_map_in(preset: &str) {
         .double_value(&[]);
     assert!(score_err <= 1e-5, "scores differ by {score_err}");
 }
+
+/// One `glass train` step (the step module's gradients, the optim module's Adam) of tiny-glass
+/// with the EfficientNet-Lite0 branch: the encoder's variables before and after, by name.
+fn effnet_step(freeze: bool) -> Vec<(String, Tensor, Tensor)> {
+    let mut config = tiny_glass();
+    config.model.glass.efficientnet.enabled = true;
+    config.model.glass.efficientnet.freeze = freeze;
+    let model = Matr::new(&config, Device::Cpu, 5).unwrap();
+    let s = sample(&config);
+    let before: Vec<(String, Tensor)> = model
+        .var_store()
+        .variables()
+        .into_iter()
+        .filter(|(n, _)| n.starts_with("effnet."))
+        .map(|(n, t)| (n, t.detach().copy()))
+        .collect();
+    let params = glass_model::step::trainable(&model);
+    let g = glass_model::step::gradients(&model, &params, &s.input, &s.targets, 0.0).unwrap();
+    assert!(!g.grads.is_empty(), "the step has gradients");
+    let mut adam = glass_model::optim::Adam::new(1e-3, 0.0);
+    adam.step(&params, &g.grads).unwrap();
+    let after = model.var_store().variables();
+    before
+        .into_iter()
+        .map(|(n, b)| {
+            let a = after[&n].detach().copy();
+            (n, b, a)
+        })
+        .collect()
+}
+
+#[test]
+fn tiny_effnet_frozen_step_leaves_the_encoder_and_trains_its_projections() {
+    let vars = effnet_step(true);
+    let mut projections = 0;
+    for (name, before, after) in &vars {
+        if name.starts_with("effnet.net.") {
+            assert!(before.equal(after), "{name} changed although frozen");
+        } else {
+            assert!(!before.equal(after), "{name} (a projection) did not train");
+            projections += 1;
+        }
+    }
+    assert_eq!(projections, 4, "proj8 and proj16, weight and bias");
+}
+
+#[test]
+fn tiny_effnet_fine_tuned_step_changes_the_encoder_but_not_its_bn_statistics() {
+    let vars = effnet_step(false);
+    let (mut changed, mut trainable) = (0, 0);
+    for (name, before, after) in &vars {
+        if !name.starts_with("effnet.net.") {
+            continue;
+        }
+        if name.ends_with("running_mean") || name.ends_with("running_var") {
+            // BatchNorm stays in eval mode: its statistics are ImageNet's.
+            assert!(before.equal(after), "{name} changed");
+            continue;
+        }
+        trainable += 1;
+        if !before.equal(after) {
+            changed += 1;
+        }
+    }
+    eprintln!("{changed} of {trainable} encoder weights changed");
+    // The stem (conv, BN weight and bias), _blocks.0 (2 convs, 2 BNs), _blocks.1-10 (3 + 3 BNs).
+    assert_eq!(trainable, 3 + 6 + 10 * 9);
+    assert_eq!(
+        changed, trainable,
+        "every encoder weight trains when not frozen"
+    );
+}

@@ -77,6 +77,11 @@ pub struct TrainOptions {
     /// Start a fresh run from these weights (a checkpoint with the run's config embedded)
     /// instead of the seed's initialisation; the optimiser starts afresh.
     pub init: Option<PathBuf>,
+    /// The pretrained EfficientNet-Lite0 weights (the package's `.pth`, or that state dict as
+    /// safetensors) put into a fresh run's encoder before its first step
+    /// ([`Matr::load_efficientnet`]); required when the config's `model.glass.efficientnet` is
+    /// on and the run starts from the seed's initialisation.
+    pub efficientnet: Option<PathBuf>,
     /// Start afresh in a run folder that holds a run.
     pub force: bool,
     /// Use only the first N pairs of each epoch's order (and of the val split).
@@ -384,6 +389,12 @@ fn check_options(o: &TrainOptions) -> Result<()> {
             "--init and --resume exclude each other (a resumed run has its weights)",
         ));
     }
+    if o.efficientnet.is_some() && (o.resume || o.init.is_some()) {
+        return Err(bad(
+            "--efficientnet puts the pretrained encoder into a fresh run's initial weights; with \
+             --resume or --init the encoder's weights come from the run or the checkpoint",
+        ));
+    }
     Ok(())
 }
 
@@ -452,7 +463,7 @@ fn start(o: &TrainOptions, config: &MatrConfig, in_use: bool) -> Result<Start> {
         let seed = o.seed.unwrap_or(DEFAULT_SEED);
         let model = match &o.init {
             Some(init) => load_init(config, init, o.device)?,
-            None => Matr::new(config, o.device, seed)?,
+            None => fresh_model(config, o, seed)?,
         };
         if o.keep_epochs {
             // Epoch 0 of a learning curve: the initial weights.
@@ -481,6 +492,27 @@ fn start(o: &TrainOptions, config: &MatrConfig, in_use: bool) -> Result<Start> {
         }
     }
     Ok(Start { rows, ..start })
+}
+
+/// A fresh run's model: the seed's initialisation, with the pretrained EfficientNet-Lite0 encoder
+/// of `--efficientnet` when the config has one (a random encoder would be trained from scratch
+/// on a few rooms, which is not what the branch is for: refused).
+fn fresh_model(config: &MatrConfig, o: &TrainOptions, seed: u64) -> Result<Matr> {
+    let mut model = Matr::new(config, o.device, seed)?;
+    match (&o.efficientnet, config.model.glass.efficientnet.enabled) {
+        (Some(path), _) => model
+            .load_efficientnet(path)
+            .map_err(|e| bad(format!("--efficientnet: {e}")))?,
+        (None, true) => {
+            return Err(bad(
+                "the config's model.glass.efficientnet is on: give its pretrained weights with \
+                 --efficientnet FILE (efficientnet-lite0-57934424.pth; `source scripts/env.sh && \
+                 glass_need_efficientnet` installs it and prints its path)",
+            ))
+        }
+        (None, false) => {}
+    }
+    Ok(model)
 }
 
 /// The model of `--init`, whose embedded `model` section must be the run's (weights of another

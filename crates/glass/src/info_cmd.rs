@@ -88,6 +88,14 @@ pub fn run(args: &InfoArgs) -> Result<()> {
             },
         ),
         (g.dino.enabled, "DINOv2"),
+        (
+            g.efficientnet.enabled,
+            if g.efficientnet.freeze {
+                "EfficientNet-Lite0 (frozen)"
+            } else {
+                "EfficientNet-Lite0 (fine-tuned)"
+            },
+        ),
     ]
     .iter()
     .filter(|(on, _)| *on)
