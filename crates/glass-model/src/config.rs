@@ -762,6 +762,19 @@ impl MatrConfig {
         self
     }
 
+    /// This config with every GLASS module off (LGE, GDC, DINOv2 and the EfficientNet-Lite0
+    /// encoder): the 2D3D-MATR core of the same widths, which the PyTorch anchor can express.
+    pub fn without_glass_modules(mut self) -> Self {
+        self.model.glass.efficientnet.enabled = false;
+        self.with_modules(false, false, false, false)
+    }
+
+    /// Whether any GLASS module is on (see [`Self::without_glass_modules`]).
+    pub fn has_glass_modules(&self) -> bool {
+        let g = &self.model.glass;
+        g.lge.enabled || g.gdc.enabled || g.dino.enabled || g.efficientnet.enabled
+    }
+
     /// The ablation row `row` (`"m1"` .. `"m8"`, see [`ABLATION_ROWS`]) on top of `self`.
     pub fn ablation(self, row: &str) -> Result<Self> {
         let (_, [lge, gdc, gat, dino]) = ABLATION_ROWS

@@ -173,7 +173,7 @@ pub fn run(args: &ModelBenchArgs) -> Result<()> {
     let graph = GraphPyramid::build(&cloud, &pyramid_config)
         .context("building the bench fragment's graph pyramid")?;
     let glass = &config.model.glass;
-    let has_glass = glass.lge.enabled || glass.gdc.enabled || glass.dino.enabled;
+    let has_glass = config.has_glass_modules();
     let base_pyramid = PointPyramid::from_graph(&graph, device)?;
     let stage_points: Vec<i64> = (0..4).map(|i| base_pyramid.len(i)).collect();
     let mut results: Vec<(&str, f64, Option<f64>)> = Vec::new();
@@ -195,7 +195,7 @@ pub fn run(args: &ModelBenchArgs) -> Result<()> {
     // same run, the two timed in alternation (baseline, GLASS, baseline, GLASS) so that a
     // drift of the machine's state does not land on one of them; per stage the median.
     let (stages, checksums, baseline) = if has_glass {
-        let config = config.clone().with_modules(false, false, false, false);
+        let config = config.clone().without_glass_modules();
         let base_model = Matr::new(&config, device, SEED).map_err(|e| BadInput(e.to_string()))?;
         let base_input = MatrInput {
             image: image.shallow_clone(),

@@ -416,8 +416,7 @@ pub fn run(args: &TrainBenchArgs) -> Result<()> {
         points = s.input.pyramid.len(0);
         Ok(StepSample::Built(s.input, s.targets))
     })?;
-    let glass = &config.model.glass;
-    let has_glass = glass.lge.enabled || glass.gdc.enabled || glass.dino.enabled;
+    let has_glass = config.has_glass_modules();
     let extra = [
         ("threads", args.threads.into()),
         ("points", points.into()),
@@ -429,7 +428,7 @@ pub fn run(args: &TrainBenchArgs) -> Result<()> {
             .with_extra("note", "built on a worker thread by glass train"),
     )?;
     if has_glass {
-        let base_config = config.clone().with_modules(false, false, false, false);
+        let base_config = config.clone().without_glass_modules();
         let base = Matr::new(&base_config, device, 7351)?;
         let sample = build_sample(&bench, pair, &base_config, &options, 0, device)?;
         let (mut times, anchor, speedups) =
