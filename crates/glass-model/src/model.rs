@@ -184,6 +184,8 @@ impl ParameterCounts {
 
 /// Name prefix of the EfficientNet-Lite0 encoder's variables.
 const EFFNET_PREFIX: &str = "effnet.net.";
+/// Name prefix of the DINOv2 ViT's weights (frozen with `model.glass.dino.freeze`).
+const DINO_VIT_PREFIX: &str = "dino.vit.";
 
 /// depth beyond this is invalid (m), as the reference's `back_project(depth_limit=6.0)`.
 pub const DEPTH_LIMIT_M: f64 = 6.0;
@@ -292,12 +294,18 @@ impl Matr {
                 ),
             }
         });
-        if g.efficientnet.enabled && g.efficientnet.freeze {
-            // Out of the optimiser: `step::trainable` takes the variables that need a gradient.
-            for (name, var) in vs.variables() {
-                if name.starts_with(EFFNET_PREFIX) {
-                    let _ = var.set_requires_grad(false);
-                }
+        // Frozen encoders out of the optimiser: `step::trainable` takes the variables that need
+        // a gradient.
+        let frozen: Vec<&str> = [
+            (g.efficientnet.enabled && g.efficientnet.freeze, EFFNET_PREFIX),
+            (g.dino.enabled && g.dino.freeze, DINO_VIT_PREFIX),
+        ]
+        .into_iter()
+        .filter_map(|(frozen, prefix)| frozen.then_some(prefix))
+        .collect();
+        for (name, var) in vs.variables() {
+            if frozen.iter().any(|prefix| name.starts_with(prefix)) {
+                let _ = var.set_requires_grad(false);
             }
         }
         Ok(Self {
@@ -349,7 +357,7 @@ impl Matr {
             ));
         }
         let tensors = read_hf_weights(path)?;
-        let prefix = "dino.vit.";
+        let prefix = DINO_VIT_PREFIX;
         let mut vars: Vec<(String, Tensor)> = self
             .vs
             .variables()
