@@ -18,7 +18,9 @@ use glass_model::{checkpoint, MatrConfig};
 use serde::Serialize;
 use tch::Device;
 
-use crate::pictures::{projection_overlay, truth_match_picture};
+use crate::pictures::{
+    match_picture, projection_picture, true_match_mask, InlierSource, NetworkPixels, QueryView,
+};
 use crate::BadInput;
 use glass_train::pipeline::{evaluate_sample, SampleEvaluation};
 use glass_train::sample::{build_sample, Sample, SampleOptions};
@@ -315,16 +317,47 @@ pub fn run(
     );
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     let c = &registration.correspondences;
+    // The pictures at the query's own resolution: the network image is the whole query
+    // resized (the demo's samples have no lens window).
+    let query = bench.load(pair)?;
+    let patches = &model_config.model.patches;
+    let view = QueryView {
+        network: NetworkPixels::whole_image(
+            query.image.width(),
+            query.image.height(),
+            patches.image_width as u32,
+            patches.image_height as u32,
+        ),
+        image: query.image,
+        intrinsics: query.intrinsics,
+    };
+    let point_m = model_config.model.point_backbone.base_voxel_size;
     let matches_png = out.join("matches.png");
-    let picture = truth_match_picture(&sample.image, &k, c, &sample.cloud, &sample.cloud_to_camera);
+    let picture = match_picture(
+        &view,
+        &query.cloud,
+        &sample.cloud_to_camera,
+        point_m,
+        c,
+        &true_match_mask(c, &sample.cloud_to_camera, &k),
+        InlierSource::Truth,
+        0,
+    );
     write_png_rgb(&matches_png, &picture)?;
     let projection_png = out.join("projection.png");
-    let overlay = projection_overlay(
-        &sample.image,
-        &sample.cloud,
-        &pose.cloud_to_camera,
-        &sample.intrinsics,
-        model_config.model.point_backbone.base_voxel_size,
+    let estimate = format!(
+        "estimated pose: {:.1} deg, {:.1} cm off",
+        errors.rre_deg,
+        errors.rte_m * 100.0
+    );
+    let overlay = projection_picture(
+        &view,
+        &query.cloud,
+        &[
+            (estimate.as_str(), pose.cloud_to_camera),
+            ("true pose", sample.cloud_to_camera),
+        ],
+        point_m,
     );
     write_png_rgb(&projection_png, &overlay)?;
     Ok(RegisterDemoReport {

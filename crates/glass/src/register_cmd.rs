@@ -1,26 +1,28 @@
 //! `glass register`: the user's own image and cloud, no depth, no ground truth. Prints the
 //! pose cloud -> camera (4x4, and quaternion + translation), the inlier count and the RANSAC
-//! confidence; writes the cloud projected with that pose onto the image and the match picture.
+//! confidence; writes into `--out` the pose (4x4 text), the correspondences (CSV, in the image's
+//! own pixels), the cloud moved into the camera frame (PLY) and two pictures at the image's
+//! resolution: the matches, and the cloud projected with the pose onto the image.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::Result;
 use glass_data::formats::read_cloud;
-use glass_data::io::write_png_rgb;
+use glass_data::io::{write_atomic, write_png_rgb};
+use glass_geometry::pnp::PnpSolution;
 use glass_geometry::voxel::{voxel_downsample, CellOrder, GridAnchor};
-use glass_geometry::{Intrinsics, Pixel};
+use glass_geometry::{Intrinsics, Se3};
 use glass_model::checkpoint;
-use image::Rgb;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use tch::Device;
 
-use crate::pictures::{match_picture, projection_overlay, BAD_MATCH, GOOD_MATCH};
+use crate::pictures::{match_picture, projection_picture, InlierSource, NetworkPixels, QueryView};
 use crate::BadInput;
-use glass_geometry::Se3;
 use glass_train::pipeline::{
     lens_window, network_image, pnp_options, register_again, register_from_guess, zoom_image,
+    Correspondences,
 };
 
 /// Fewer cloud points than this after voxelisation cannot fill the coarse nodes.
@@ -40,7 +42,11 @@ pub struct RegisterArgs {
     /// A glass checkpoint (e.g. `glass train`'s last.safetensors).
     #[arg(long)]
     pub weights: PathBuf,
-    /// Folder for the pictures (created; files in it are replaced atomically).
+    /// Folder for what register writes (created; each file replaced atomically):
+    /// cloud_to_camera.txt (the pose, 4x4 text, as --guess reads it), correspondences.csv
+    /// (u_px, v_px in the image's own pixels; x_m, y_m, z_m in the cloud's frame; score;
+    /// pnp_inlier 0/1), cloud_in_camera.ply (the input cloud moved into the camera frame,
+    /// binary PLY for Open3D or CloudCompare), matches.png and projection.png.
     #[arg(long, default_value = "glass-register")]
     pub out: PathBuf,
     /// Voxel size the cloud is subsampled to before the network, m (default: the network's
@@ -160,19 +166,34 @@ pub fn run(args: &RegisterArgs) -> Result<()> {
         keep.sort_unstable();
         cloud = keep.into_iter().map(|i| cloud[i]).collect();
     }
-    let (net_image, net_k) = match args.lens_focal_px {
-        None => network_image(image.clone(), &k, &config)?,
+    let network_size = (
+        config.model.patches.image_width as u32,
+        config.model.patches.image_height as u32,
+    );
+    let whole = NetworkPixels::whole_image(
+        image.width(),
+        image.height(),
+        network_size.0,
+        network_size.1,
+    );
+    let (net_image, net_k, network_pixels) = match args.lens_focal_px {
+        None => {
+            let (net_image, net_k) = network_image(image.clone(), &k, &config)?;
+            (net_image, net_k, whole)
+        }
         Some(focal_px) => {
             let window = lens_window(
                 image.width(),
                 image.height(),
                 &k,
-                config.model.patches.image_width as usize,
+                network_size.0 as usize,
                 focal_px,
             )
             .map_err(|e| bad("--lens-focal-px", &args.intrinsics, e))?;
             let (zoomed, zoomed_k) = zoom_image(&image, &k, window)?;
-            network_image(zoomed, &zoomed_k, &config)?
+            let (net_image, net_k) = network_image(zoomed, &zoomed_k, &config)?;
+            let pixels = NetworkPixels { window, ..whole };
+            (net_image, net_k, pixels)
         }
     };
     let pnp = pnp_options(args.opencv_pnp, args.seed, args.pnp_threshold_px);
@@ -187,12 +208,6 @@ pub fn run(args: &RegisterArgs) -> Result<()> {
         &pnp,
     )?;
     let c = &registration.correspondences;
-    let matches: Vec<(Pixel, [f32; 3])> = c
-        .pixels
-        .iter()
-        .copied()
-        .zip(c.points_m.iter().copied())
-        .collect();
     let pose = match &registration.pose {
         Ok(p) => p,
         Err(reason) => {
@@ -203,71 +218,218 @@ pub fn run(args: &RegisterArgs) -> Result<()> {
             );
         }
     };
-    std::fs::create_dir_all(&args.out).map_err(|e| bad("--out", &args.out, e))?;
-    let colours: Vec<Rgb<u8>> = pose
-        .inlier_mask
-        .iter()
-        .map(|&inlier| if inlier { GOOD_MATCH } else { BAD_MATCH })
-        .collect();
-    let picture = match_picture(
-        &net_image,
+    let view = QueryView {
+        image,
+        intrinsics: k,
+        network: network_pixels,
+    };
+    let files = write_outputs(
+        &args.out,
+        &view,
+        &raw_cloud,
         &cloud,
-        &pose.cloud_to_camera,
-        &net_k,
-        &matches,
-        &colours,
-        300,
-    );
-    write_png_rgb(args.out.join("matches.png"), &picture)?;
-    let overlay = projection_overlay(&image, &cloud, &pose.cloud_to_camera, &k, voxel_m as f64);
-    write_png_rgb(args.out.join("projection.png"), &overlay)?;
+        voxel_m as f64,
+        c,
+        pose,
+        args.seed,
+    )?;
 
     let m = pose.cloud_to_camera.matrix();
     let q = pose.cloud_to_camera.quaternion();
-    let t = [m[(0, 3)], m[(1, 3)], m[(2, 3)]];
-    let rows: Vec<[f64; 4]> = (0..4)
-        .map(|r| [m[(r, 0)], m[(r, 1)], m[(r, 2)], m[(r, 3)]])
-        .collect();
-    let seconds = start.elapsed().as_secs_f64();
-    if args.json {
-        let v = serde_json::json!({
-            "cloud_to_camera": rows,
-            "quaternion_wxyz": [q.w, q.i, q.j, q.k],
-            "translation_m": t,
-            "inliers": pose.inlier_count,
-            "correspondences": c.pixels.len(),
-            "confidence": pose.confidence,
-            "network_s": registration.network_s,
-            "pnp_s": registration.pnp_s,
-            "seconds": seconds,
-        });
-        println!("{v}");
-    } else {
-        println!("cloud_to_camera (maps cloud points into the camera frame, x right, y down, z forward):");
-        for r in &rows {
+    let report = RegisterReport {
+        cloud_to_camera: (0..4)
+            .map(|r| [m[(r, 0)], m[(r, 1)], m[(r, 2)], m[(r, 3)]])
+            .collect(),
+        quaternion_wxyz: [q.w, q.i, q.j, q.k],
+        translation_m: [m[(0, 3)], m[(1, 3)], m[(2, 3)]],
+        inliers: pose.inlier_count,
+        correspondences: c.pixels.len(),
+        confidence: pose.confidence,
+        network_s: registration.network_s,
+        pnp_s: registration.pnp_s,
+        seconds: start.elapsed().as_secs_f64(),
+        files,
+    };
+    report.print(args.json)
+}
+
+/// The files `glass register` writes into `--out` (paths as given under it).
+#[derive(Debug, serde::Serialize)]
+struct OutputFiles {
+    /// The pose, 4x4 text ([`POSE_FILE`]).
+    cloud_to_camera: PathBuf,
+    /// Every correspondence ([`CORRESPONDENCES_FILE`]).
+    correspondences: PathBuf,
+    /// The input cloud in the camera frame ([`CLOUD_IN_CAMERA_FILE`]).
+    cloud_in_camera: PathBuf,
+    matches_png: PathBuf,
+    projection_png: PathBuf,
+}
+
+/// What `glass register` found: printed as one JSON line or as the text report, here only.
+#[derive(Debug, serde::Serialize)]
+struct RegisterReport {
+    cloud_to_camera: Vec<[f64; 4]>,
+    quaternion_wxyz: [f64; 4],
+    translation_m: [f64; 3],
+    inliers: usize,
+    correspondences: usize,
+    confidence: f64,
+    network_s: f64,
+    pnp_s: f64,
+    seconds: f64,
+    files: OutputFiles,
+}
+
+impl RegisterReport {
+    fn print(&self, json: bool) -> Result<()> {
+        if json {
+            println!("{}", serde_json::to_string(self)?);
+            return Ok(());
+        }
+        println!(
+            "cloud_to_camera (maps cloud points into the camera frame, x right, y down, z forward):"
+        );
+        for r in &self.cloud_to_camera {
             println!(
                 "  {:>11.6} {:>11.6} {:>11.6} {:>11.6}",
                 r[0], r[1], r[2], r[3]
             );
         }
+        let (q, t) = (self.quaternion_wxyz, self.translation_m);
         println!(
             "quaternion (w x y z) {:.6} {:.6} {:.6} {:.6}, translation {:.4} {:.4} {:.4} m",
-            q.w, q.i, q.j, q.k, t[0], t[1], t[2]
+            q[0], q[1], q[2], q[3], t[0], t[1], t[2]
         );
         println!(
             "{} inliers of {} correspondences, RANSAC confidence {:.4}; {:.2} s (network {:.2} s, PnP {:.1} ms)",
-            pose.inlier_count,
-            c.pixels.len(),
-            pose.confidence,
-            seconds,
-            registration.network_s,
-            registration.pnp_s * 1e3
+            self.inliers,
+            self.correspondences,
+            self.confidence,
+            self.seconds,
+            self.network_s,
+            self.pnp_s * 1e3
+        );
+        let f = &self.files;
+        println!(
+            "wrote {} (the pose, 4x4, for --guess)",
+            f.cloud_to_camera.display()
         );
         println!(
-            "wrote {}/matches.png and {}/projection.png",
-            args.out.display(),
-            args.out.display()
+            "      {} (pixel u, v in the image; point x, y, z in the cloud frame, m; score; PnP inlier)",
+            f.correspondences.display()
         );
+        println!(
+            "      {} (the cloud moved into the camera frame)",
+            f.cloud_in_camera.display()
+        );
+        println!(
+            "      {} and {}",
+            f.matches_png.display(),
+            f.projection_png.display()
+        );
+        Ok(())
     }
-    Ok(())
+}
+
+/// The pose cloud -> camera, 4x4 text, one row a line: what `--guess` reads.
+pub const POSE_FILE: &str = "cloud_to_camera.txt";
+/// The correspondences, CSV with a header row ([`correspondences_csv`]).
+pub const CORRESPONDENCES_FILE: &str = "correspondences.csv";
+/// The input cloud moved by the pose into the camera frame, binary PLY.
+pub const CLOUD_IN_CAMERA_FILE: &str = "cloud_in_camera.ply";
+
+/// Writes the pose, the correspondences, the moved cloud and the pictures into `out`, each
+/// file atomically (a temporary file renamed over the old one).
+#[allow(clippy::too_many_arguments)]
+fn write_outputs(
+    out: &Path,
+    view: &QueryView,
+    raw_cloud: &[[f32; 3]],
+    cloud: &[[f32; 3]],
+    voxel_m: f64,
+    c: &Correspondences,
+    pose: &PnpSolution,
+    seed: u64,
+) -> Result<OutputFiles> {
+    std::fs::create_dir_all(out).map_err(|e| bad("--out", out, e))?;
+    let files = OutputFiles {
+        cloud_to_camera: out.join(POSE_FILE),
+        correspondences: out.join(CORRESPONDENCES_FILE),
+        cloud_in_camera: out.join(CLOUD_IN_CAMERA_FILE),
+        matches_png: out.join("matches.png"),
+        projection_png: out.join("projection.png"),
+    };
+    write_atomic(
+        &files.cloud_to_camera,
+        pose_text(&pose.cloud_to_camera).as_bytes(),
+    )?;
+    write_atomic(
+        &files.correspondences,
+        correspondences_csv(view, c, &pose.inlier_mask).as_bytes(),
+    )?;
+    let moved = pose.cloud_to_camera.apply_points(raw_cloud);
+    write_atomic(&files.cloud_in_camera, &ply_bytes(&moved))?;
+    let matches = match_picture(
+        view,
+        cloud,
+        &pose.cloud_to_camera,
+        voxel_m,
+        c,
+        &pose.inlier_mask,
+        InlierSource::EstimatedPose,
+        seed,
+    );
+    write_png_rgb(&files.matches_png, &matches)?;
+    let projection = projection_picture(
+        view,
+        cloud,
+        &[("the cloud from the estimated pose", pose.cloud_to_camera)],
+        voxel_m,
+    );
+    write_png_rgb(&files.projection_png, &projection)?;
+    Ok(files)
+}
+
+/// `cloud_to_camera` as 4 lines of 4 numbers (shortest text that reads back to the same f64).
+fn pose_text(cloud_to_camera: &Se3) -> String {
+    let m = cloud_to_camera.matrix();
+    (0..4)
+        .map(|r| format!("{} {} {} {}\n", m[(r, 0)], m[(r, 1)], m[(r, 2)], m[(r, 3)]))
+        .collect()
+}
+
+/// One row per correspondence: `u_px,v_px` its pixel in the query image's own pixels (column,
+/// row; the network image's pixels mapped back through the resize and any lens window),
+/// `x_m,y_m,z_m` its point in the cloud's frame, `score` the network's, `pnp_inlier` 0/1.
+fn correspondences_csv(view: &QueryView, c: &Correspondences, inlier_mask: &[bool]) -> String {
+    let mut out = String::from("u_px,v_px,x_m,y_m,z_m,score,pnp_inlier\n");
+    for (i, pixel) in view.query_pixels(c).iter().enumerate() {
+        let [x, y, z] = c.points_m[i];
+        let inlier = u8::from(inlier_mask.get(i).copied().unwrap_or(false));
+        out.push_str(&format!(
+            "{},{},{x},{y},{z},{},{inlier}\n",
+            pixel.u, pixel.v, c.scores[i]
+        ));
+    }
+    out
+}
+
+/// `points` (m) as a binary little-endian PLY of float `x y z` vertices (what Open3D's
+/// `read_point_cloud` and CloudCompare open).
+fn ply_bytes(points: &[[f32; 3]]) -> Vec<u8> {
+    let header = format!(
+        "ply\nformat binary_little_endian 1.0\ncomment written by glass register: the cloud in \
+         the camera frame (x right, y down, z forward), m\nelement vertex {}\nproperty float x\n\
+         property float y\nproperty float z\nend_header\n",
+        points.len()
+    );
+    let mut bytes = Vec::with_capacity(header.len() + 12 * points.len());
+    bytes.extend_from_slice(header.as_bytes());
+    for p in points {
+        for x in p {
+            bytes.extend_from_slice(&x.to_le_bytes());
+        }
+    }
+    bytes
 }

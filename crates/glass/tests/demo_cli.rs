@@ -130,6 +130,13 @@ fn bundled_demo(args: &[&str], asset: &str) -> serde_json::Value {
     for key in ["rre_deg", "rte_m", "seconds"] {
         assert!(r[key].is_number(), "{key} in {line}");
     }
+    // The pictures at the 640x480 query's own resolution, two panels side by side over the
+    // caption band (`pictures::CAPTION_PX`, 64 px): matches beside the cloud's rendering,
+    // the estimate's projection beside the truth's.
+    for picture in ["matches.png", "projection.png"] {
+        let size = image::image_dimensions(out.path().join(picture)).unwrap();
+        assert_eq!(size, (2 * 640, 480 + 64), "{picture}");
+    }
     r
 }
 

@@ -190,3 +190,117 @@ fn register_from_a_guess_composes_the_pose_with_it() {
     let out = run(&["--passes", "0"]);
     assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
 }
+
+/// Height of the caption band under every picture (`pictures::CAPTION_PX`): a 640x480 query
+/// gives 1280x544 matches (query beside the rendering) and 640x544 projection pictures.
+const CAPTION_PX: u32 = 64;
+
+/// What register writes for a user to take further: the pose as 4x4 text that reads back to
+/// the JSON's, every correspondence as CSV in the query's own pixels (the network's 128x96
+/// mapped back: inliers reproject within the PnP threshold, 30 network px = 150 px here), the
+/// input cloud moved by the pose as a PLY, and the pictures at the query's resolution; with
+/// `--lens-focal-px` too (a zoomed network image mapped back through its window).
+#[test]
+fn register_writes_the_pose_the_correspondences_and_the_moved_cloud() {
+    let dir = tempfile::tempdir().unwrap();
+    let prepared = tiny_benchmark(dir.path(), 60, 1, 31);
+    let seq = prepared.join("data/synth-000/seq-01");
+    let image = seq.join("color_001.png");
+    let cloud = seq.join("cloud_000.npy");
+    let k = write(&dir.path().join("k.txt"), "585 585 320 240\n");
+    let weights = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/assets/demo-tiny-glass.safetensors"
+    );
+    let intrinsics = glass_geometry::Intrinsics::new(585.0, 585.0, 320.0, 240.0).unwrap();
+    let input_cloud = glass_data::formats::read_cloud(&cloud).unwrap();
+    for (name, extra) in [("plain", vec![]), ("lens", vec!["--lens-focal-px", "125"])] {
+        let out_dir = dir.path().join(name);
+        let mut args = vec![
+            "register",
+            "--image",
+            image.to_str().unwrap(),
+            "--cloud",
+            cloud.to_str().unwrap(),
+            "--intrinsics",
+            &k,
+            "--weights",
+            weights,
+            "--out",
+            out_dir.to_str().unwrap(),
+            "--json",
+            "--threads",
+            "1",
+            "--pnp-threshold-px",
+            "30",
+        ];
+        args.extend(extra);
+        let out = glass(&args);
+        assert_eq!(out.status.code(), Some(0), "{name}: {}", stderr(&out));
+        let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+        let files = &v["files"];
+        let file = |key: &str| std::path::PathBuf::from(files[key].as_str().unwrap());
+        let json_pose: Vec<f64> = v["cloud_to_camera"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .flat_map(|row| row.as_array().unwrap().iter().map(|x| x.as_f64().unwrap()))
+            .collect();
+
+        // The pose file: what --guess reads, equal to the JSON's pose.
+        assert_eq!(file("cloud_to_camera"), out_dir.join("cloud_to_camera.txt"));
+        let pose = glass_geometry::Se3::read_matrix_file(file("cloud_to_camera")).unwrap();
+        let m = pose.matrix();
+        for (i, x) in json_pose.iter().enumerate() {
+            assert!(
+                (m[(i / 4, i % 4)] - x).abs() < 1e-9,
+                "{name}: {m} vs {json_pose:?}"
+            );
+        }
+
+        // The correspondences: a header and one row per correspondence of the JSON, the
+        // inlier count its inliers; pixels in the 640x480 image, inliers where the pose
+        // projects their points.
+        let csv = std::fs::read_to_string(file("correspondences")).unwrap();
+        let mut lines = csv.lines();
+        assert_eq!(lines.next(), Some("u_px,v_px,x_m,y_m,z_m,score,pnp_inlier"));
+        let rows: Vec<Vec<f64>> = lines
+            .map(|l| l.split(',').map(|x| x.parse::<f64>().unwrap()).collect())
+            .collect();
+        assert_eq!(rows.len() as u64, v["correspondences"].as_u64().unwrap());
+        assert!(rows.iter().all(|r| r.len() == 7));
+        let inliers: Vec<&Vec<f64>> = rows.iter().filter(|r| r[6] == 1.0).collect();
+        assert_eq!(inliers.len() as u64, v["inliers"].as_u64().unwrap());
+        assert!(rows
+            .iter()
+            .all(|r| (-0.5..639.5).contains(&r[0]) && (-0.5..479.5).contains(&r[1])));
+        assert!(
+            rows.iter().any(|r| r[0] > 200.0),
+            "{name}: pixels in the query's 640 px, not the network's 128"
+        );
+        for r in &inliers {
+            let pc = pose.apply([r[2], r[3], r[4]]);
+            let q = intrinsics.project(pc, 1e-6).unwrap();
+            let error_px = (q.u - r[0]).hypot(q.v - r[1]);
+            assert!(
+                error_px <= 150.0 + 1e-3,
+                "{name}: inlier {r:?} {error_px} px off"
+            );
+        }
+
+        // The moved cloud: every input point, moved by the pose.
+        let moved = glass_data::formats::ply::read_ply(file("cloud_in_camera")).unwrap();
+        assert_eq!(moved.len(), input_cloud.len());
+        for (p, q) in input_cloud.iter().zip(&moved) {
+            let e = pose.apply([p[0] as f64, p[1] as f64, p[2] as f64]);
+            for a in 0..3 {
+                assert!((e[a] - q[a] as f64).abs() < 1e-5, "{name}: {p:?} -> {q:?}");
+            }
+        }
+
+        // The pictures at the query's resolution.
+        let size = |key: &str| image::image_dimensions(file(key)).unwrap();
+        assert_eq!(size("matches_png"), (2 * 640, 480 + CAPTION_PX));
+        assert_eq!(size("projection_png"), (640, 480 + CAPTION_PX));
+    }
+}
