@@ -683,21 +683,19 @@ pub fn projection_picture(
         CAPTION_TEXT,
         scale,
     );
-    let bar_px = (w / 3).max(64);
+    let far = format!(" {:.2} m", range.1);
+    // A third of a panel, less where a narrow picture would cut the far label off.
+    let room_px = (poses.len().max(1) as u32 * w)
+        .saturating_sub(x + 4 + text_width(&far, scale) + 8)
+        .max(16);
+    let bar_px = (w / 3).min(room_px);
     for dx in 0..bar_px {
         let c = viridis(f64::from(dx) / f64::from(bar_px - 1));
         for dy in 0..8 * scale {
             put(&mut out, i64::from(x + dx), i64::from(y + dy), c);
         }
     }
-    draw_text(
-        &mut out,
-        x + bar_px + 4,
-        y,
-        &format!(" {:.2} m", range.1),
-        CAPTION_TEXT,
-        scale,
-    );
+    draw_text(&mut out, x + bar_px + 4, y, &far, CAPTION_TEXT, scale);
     out
 }
 
