@@ -297,7 +297,10 @@ impl Matr {
         // Frozen encoders out of the optimiser: `step::trainable` takes the variables that need
         // a gradient.
         let frozen: Vec<&str> = [
-            (g.efficientnet.enabled && g.efficientnet.freeze, EFFNET_PREFIX),
+            (
+                g.efficientnet.enabled && g.efficientnet.freeze,
+                EFFNET_PREFIX,
+            ),
             (g.dino.enabled && g.dino.freeze, DINO_VIT_PREFIX),
         ]
         .into_iter()
