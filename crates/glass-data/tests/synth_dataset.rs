@@ -35,6 +35,7 @@ fn small_config(scenes: u32, frames: u32, sequences: u32, seed: u64) -> SynthCon
         detail: SceneDetail::PREVIEW,
         only_walk: None,
         walks: WalkPlan::Roaming,
+        ..SynthConfig::default()
     }
 }
 

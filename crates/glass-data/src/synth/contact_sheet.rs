@@ -80,12 +80,23 @@ pub fn contact_sheet(
     near_m: f32,
     far_m: f32,
 ) -> RgbImage {
+    contact_sheet_sized(frames, per_row, near_m, far_m, 320)
+}
+
+/// [`contact_sheet`] with tiles shrunk (by a whole factor) to at most `max_tile_px` wide.
+pub fn contact_sheet_sized(
+    frames: &[(RgbImage, DepthMap)],
+    per_row: usize,
+    near_m: f32,
+    far_m: f32,
+    max_tile_px: u32,
+) -> RgbImage {
     let gap = 6u32;
     let per_row = per_row.max(1);
     let Some((first, _)) = frames.first() else {
         return RgbImage::new(1, 1);
     };
-    let factor = first.width().div_ceil(320).max(1);
+    let factor = first.width().div_ceil(max_tile_px.max(1)).max(1);
     let (tw, th) = (
         (first.width() / factor).max(1),
         (first.height() / factor).max(1),

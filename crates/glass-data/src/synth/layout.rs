@@ -16,8 +16,12 @@ use rand_chacha::ChaCha8Rng;
 use super::math::{M3, V3};
 use super::scene::{Light, Material, RoomMaterials, Scene, SceneParts, Shape, Solid, UvMapping};
 use super::texture::{MotifShape, Srgb, Texture, TextureSpec};
+use super::variety::Variety;
 
 mod furniture;
+mod wide;
+
+pub use wide::{black_body_srgb, random_scene_wide};
 
 /// How finely a scene is sampled (the layout does not depend on it).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -89,6 +93,15 @@ pub fn random_scene_with_detail(seed: u64, scene_index: u32, detail: SceneDetail
         interest_points_m: b.interest,
     };
     Scene::new(parts, detail.shadow_map_resolution)
+}
+
+/// Room `scene_index` of `seed` under `variety`: [`random_scene_with_detail`] (narrow) or
+/// [`random_scene_wide`].
+pub fn random_room(variety: Variety, seed: u64, scene_index: u32, detail: SceneDetail) -> Scene {
+    match variety {
+        Variety::Narrow => random_scene_with_detail(seed, scene_index, detail),
+        Variety::Wide => random_scene_wide(seed, scene_index, detail),
+    }
 }
 
 /// Minimum free distance (metres) between a camera position and any solid, in plan view.
@@ -604,34 +617,40 @@ impl<'r> Builder<'r> {
                 1 => self.round_table(p),
                 _ => self.column(p),
             };
-            for _ in 0..30 {
-                let origin = V3::new(
-                    self.rng.random_range(0.8..self.size.x - 0.8),
-                    self.rng.random_range(0.8..self.size.y - 0.8),
-                    0.0,
-                );
-                let frame = ItemFrame {
-                    origin,
-                    yaw: self.rng.random_range(0.0..TAU),
-                };
-                let candidate = item(&frame);
-                if !self.fits(Self::footprint(&candidate.solids)) {
-                    continue;
-                }
-                let (solids, footprints, interest) = (
-                    self.solids.len(),
-                    self.footprints.len(),
-                    self.interest.len(),
-                );
-                self.commit(candidate);
-                if self.free_area_m2() >= 2.0 {
-                    break;
-                }
-                // Leave room to walk: undo.
-                self.solids.truncate(solids);
-                self.footprints.truncate(footprints);
-                self.interest.truncate(interest);
+            self.place_middle_item(item);
+        }
+    }
+
+    /// Tries up to 30 random positions and headings in the middle of the room for `item`;
+    /// keeps the first that fits and leaves at least 2 m^2 of free floor for the camera.
+    fn place_middle_item(&mut self, item: Box<dyn Fn(&ItemFrame) -> Item>) {
+        for _ in 0..30 {
+            let origin = V3::new(
+                self.rng.random_range(0.8..self.size.x - 0.8),
+                self.rng.random_range(0.8..self.size.y - 0.8),
+                0.0,
+            );
+            let frame = ItemFrame {
+                origin,
+                yaw: self.rng.random_range(0.0..TAU),
+            };
+            let candidate = item(&frame);
+            if !self.fits(Self::footprint(&candidate.solids)) {
+                continue;
             }
+            let (solids, footprints, interest) = (
+                self.solids.len(),
+                self.footprints.len(),
+                self.interest.len(),
+            );
+            self.commit(candidate);
+            if self.free_area_m2() >= 2.0 {
+                break;
+            }
+            // Leave room to walk: undo.
+            self.solids.truncate(solids);
+            self.footprints.truncate(footprints);
+            self.interest.truncate(interest);
         }
     }
 
@@ -665,6 +684,12 @@ impl<'r> Builder<'r> {
     /// Posters on the walls between 1.0 and 2.3 m, sometimes several identical ones in a row.
     fn place_posters(&mut self) {
         let count = self.rng.random_range(2..6);
+        self.posters(count, 0.0);
+    }
+
+    /// `count` posters; each is a painted picture ([`TextureSpec::Picture`]) with probability
+    /// `picture_share` (no draw when it is 0, as in the narrow rooms).
+    fn posters(&mut self, count: u32, picture_share: f64) {
         for _ in 0..count {
             let repeated = self.rng.random_bool(0.3);
             let copies = if repeated {
@@ -681,7 +706,12 @@ impl<'r> Builder<'r> {
                 .random_range((1.0 + h / 2.0)..(self.size.z - 0.15 - h / 2.0).max(1.05 + h / 2.0));
             let span = copies as f32 * w + (copies - 1) as f32 * gap;
             let seed = self.seed();
-            let texture = self.texture(TextureSpec::Poster { seed }, self.texture_size / 2);
+            let spec = if picture_share > 0.0 && self.rng.random_bool(picture_share) {
+                TextureSpec::Picture { seed }
+            } else {
+                TextureSpec::Poster { seed }
+            };
+            let texture = self.texture(spec, self.texture_size / 2);
             let material = self.material(texture, UvMapping::Fit, [1.0; 3]);
             let Some((wall, s)) = self.free_wall_span(span) else {
                 continue;

@@ -9,6 +9,10 @@
 //! - [`render`]: the multi-threaded ray caster (radiance with Lambertian shading, depth along
 //!   the optical axis);
 //! - [`noise`]: the RGB-D sensor (exposure, blur, noise; Kinect-like depth noise and holes);
+//! - [`variety`]: how much rooms, cameras and sensors vary: [`Variety::Narrow`] (the default,
+//!   the renderer the bundled models were trained on, byte for byte) or [`Variety::Wide`]
+//!   (domain randomisation: room size and shape, furniture, 17 texture families, lights,
+//!   intrinsics, exposure, white balance, blur, noise, depth noise and holes);
 //! - [`writer`]: 7-Scenes files (`frame-XXXXXX.{color.png,depth.png,pose.txt}`, intrinsics,
 //!   splits) and [`contact_sheet`], a picture for a person.
 //!
@@ -26,16 +30,20 @@ pub mod scene;
 pub mod shadow;
 pub mod texture;
 pub mod trajectory;
+pub mod variety;
 pub mod writer;
 
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
-pub use layout::{random_scene, random_scene_with_detail, SceneDetail};
+pub use layout::{
+    random_room, random_scene, random_scene_wide, random_scene_with_detail, SceneDetail,
+};
 pub use noise::{SensorModel, SensorOptions};
 pub use render::{render, RenderCamera, RenderedFrame};
 pub use scene::Scene;
 pub use trajectory::{hand_held, hand_held_with, CameraModel, Trajectory, WalkPlan};
+pub use variety::{room_intrinsics, scale_intrinsics, SensorVariety, Variety};
 pub use writer::{write_dataset, SynthConfig, SynthSummary};
 
 /// Stream ids: what a random stream is for (the first key after the seed).

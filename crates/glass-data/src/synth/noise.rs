@@ -8,6 +8,10 @@
 //! axial noise sigma(z) = 1.2 mm + 1.9 mm (z - 0.4 m)^2 (Nguyen et al. 2012) and disparity
 //! quantisation to 1/8 px. All randomness comes from per-row ChaCha streams keyed by (seed,
 //! scene, sequence, frame, row), so results do not depend on thread scheduling.
+//!
+//! These are the narrow sensor's figures; the wide variety draws per walk the exposure target
+//! and drift, white balance, blur, motion blur, vignetting, noise, depth noise level and holes
+//! ([`SensorVariety`], ranges in [`super::variety`]).
 
 use glass_geometry::Intrinsics;
 use image::RgbImage;
@@ -18,6 +22,7 @@ use rayon::prelude::*;
 use super::math::{linear_to_srgb, linear_to_srgb_in, srgb_table};
 use super::render::RenderedFrame;
 use super::texture::value_noise_row;
+use super::variety::SensorVariety;
 
 /// Kinect v1 projector-camera baseline (metres).
 pub const KINECT_BASELINE_M: f64 = 0.075;
@@ -64,6 +69,8 @@ pub struct SensorModel {
     blur: (f32, f32, f32, f32),
     /// Seed of the depth hole masks of this sequence.
     mask_seed: u32,
+    /// What this walk's sensor is like (the narrow default for [`SensorModel::new`]).
+    variety: SensorVariety,
 }
 
 impl SensorModel {
@@ -90,7 +97,33 @@ impl SensorModel {
             exposure_terms,
             blur,
             mask_seed: rng.random(),
+            variety: SensorVariety::default(),
         }
+    }
+
+    /// The sensor of a walk with `variety`'s settings: [`SensorModel::new`]'s random drifts,
+    /// their exposure amplitude scaled and the blur mean replaced where `variety` says so.
+    pub fn with_variety(
+        options: SensorOptions,
+        seed: u64,
+        scene_index: u32,
+        sequence: u32,
+        variety: SensorVariety,
+    ) -> Self {
+        let mut model = Self::new(options, seed, scene_index, sequence);
+        for term in &mut model.exposure_terms {
+            term.0 *= variety.exposure_drift_scale;
+        }
+        if let Some(mean) = variety.blur_mean_px {
+            model.blur.0 = mean;
+        }
+        model.variety = variety;
+        model
+    }
+
+    /// This walk's sensor settings.
+    pub fn variety(&self) -> &SensorVariety {
+        &self.variety
     }
 
     fn row_rng(&self, purpose: u64, frame: usize, row: usize) -> ChaCha8Rng {
@@ -137,7 +170,18 @@ impl SensorModel {
         let gain = self.exposure_gain(rendered, frame);
         let t = frame as f32;
         let sigma = self.blur.0 + self.blur.1 * (self.blur.2 * t + self.blur.3).sin();
-        let weights = gaussian_weights(sigma);
+        // Motion blur (wide variety): an extra sigma that swells and fades with the frame,
+        // mostly horizontal (hand-held walks pan more than they tilt).
+        let motion = self.variety.motion_blur_px
+            * (0.5 + 0.5 * (1.7 * self.blur.2 * t + self.blur.3 + 1.0).sin());
+        let (sigma_u, sigma_v) = if motion > 0.0 {
+            (sigma.hypot(motion), sigma.hypot(0.4 * motion))
+        } else {
+            (sigma, sigma)
+        };
+        let weights_u = gaussian_weights(sigma_u);
+        let radius_u = (weights_u.len() / 2) as isize;
+        let weights = gaussian_weights(sigma_v);
         let radius = (weights.len() / 2) as isize;
         let mut horizontal = vec![[0.0f32; 3]; w * h];
         horizontal
@@ -146,8 +190,8 @@ impl SensorModel {
             .for_each(|(out, row)| {
                 for (u, o) in out.iter_mut().enumerate() {
                     let mut acc = [0.0f32; 3];
-                    for (k, wk) in weights.iter().enumerate() {
-                        let uu = (u as isize + k as isize - radius).clamp(0, w as isize - 1);
+                    for (k, wk) in weights_u.iter().enumerate() {
+                        let uu = (u as isize + k as isize - radius_u).clamp(0, w as isize - 1);
                         let c = row[uu as usize].radiance;
                         for ch in 0..3 {
                             acc[ch] += wk * c[ch];
@@ -160,8 +204,10 @@ impl SensorModel {
         let r2_max = cx * cx + cy * cy;
         let srgb = srgb_table();
         // Read noise plus shot noise growing with the signal, per 8-bit level.
+        let (read, shot) = (self.variety.read_noise, self.variety.shot_noise);
         let noise_sigma: [f32; 256] =
-            std::array::from_fn(|i| (0.006f32 * 0.006 + 0.0003 * i as f32 / 255.0).sqrt());
+            std::array::from_fn(|i| (read * read + shot * i as f32 / 255.0).sqrt());
+        let (vignetting, balance) = (self.variety.vignetting, self.variety.white_balance);
         bytes
             .par_chunks_mut(w * 3)
             .enumerate()
@@ -176,7 +222,7 @@ impl SensorModel {
                 let dy = v as f32 - cy;
                 for (u, px) in out.chunks_exact_mut(3).enumerate() {
                     let dx = u as f32 - cx;
-                    let k = gain * (1.0 - 0.25 * (dx * dx + dy * dy) / r2_max);
+                    let k = gain * (1.0 - vignetting * (dx * dx + dy * dy) / r2_max);
                     let mut blurred = [0.0f32; 3];
                     for (row, wk) in rows.iter().zip(&weights) {
                         let c = row[u];
@@ -185,7 +231,7 @@ impl SensorModel {
                         }
                     }
                     for ch in 0..3 {
-                        let y = linear_to_srgb_in(srgb, blurred[ch] * k);
+                        let y = linear_to_srgb_in(srgb, blurred[ch] * k * balance[ch]);
                         let y =
                             y + noise_sigma[(y * 255.0) as usize & 255] * standard_normal(&mut rng);
                         px[ch] = (y * 255.0 + 0.5).clamp(0.0, 255.0) as u8;
@@ -203,7 +249,8 @@ impl SensorModel {
             n += 1;
         }
         let mean = (sum / n.max(1) as f64) as f32;
-        let auto = (0.2 / mean.max(1e-3)).powf(0.6).clamp(0.6, 2.0);
+        let target = self.variety.exposure_target;
+        let auto = (target / mean.max(1e-3)).powf(0.6).clamp(0.6, 2.0);
         let t = frame as f32;
         let ev: f32 = self
             .exposure_terms
@@ -236,10 +283,12 @@ impl SensorModel {
                 let shadowed = projector_shadow(row, fb_px_m);
                 let masks = self.hole_masks(w, v, frame);
                 let mut rng = self.row_rng(2, frame, v);
+                let holes = (self.variety.hole_threshold, self.variety.speckle);
+                let noise_scale = self.variety.depth_noise_scale;
                 for (u, (o, s)) in out_row.iter_mut().zip(row).enumerate() {
-                    let keep = !shadowed[u] && returns(s, masks.0[u], masks.1[u], &mut rng);
+                    let keep = !shadowed[u] && returns(s, masks.0[u], masks.1[u], holes, &mut rng);
                     *o = if keep {
-                        to_mm(kinect_noise(s.depth_m, fb_px_m, &mut rng))
+                        to_mm(kinect_noise(s.depth_m, fb_px_m, noise_scale, &mut rng))
                     } else {
                         0
                     };
@@ -268,14 +317,21 @@ impl SensorModel {
 
 /// Whether the sensor returns a depth for a pixel: not nearer than 0.45 m, rarely at grazing
 /// angles or on IR-absorbing materials, in patches beyond 4 m and never past 5 m, not in the
-/// blob holes (`blob` above 0.965: about 1% of the image), and a 0.2% speckle.
-fn returns(s: &super::render::PixelSample, blob: f32, patch: f32, rng: &mut ChaCha8Rng) -> bool {
+/// blob holes (`blob` above `holes.0`; narrow 0.965: about 1% of the image), and a speckle of
+/// `holes.1` (narrow 0.2%).
+fn returns(
+    s: &super::render::PixelSample,
+    blob: f32,
+    patch: f32,
+    holes: (f32, f32),
+    rng: &mut ChaCha8Rng,
+) -> bool {
     let p: f32 = rng.random();
-    if s.depth_m < KINECT_MIN_DEPTH_M || blob > 0.965 {
+    if s.depth_m < KINECT_MIN_DEPTH_M || blob > holes.0 {
         return false;
     }
     let grazing_loss = ((0.2 - s.incidence_cos) / 0.1).clamp(0.0, 1.0);
-    let loss = grazing_loss.max(s.depth_dropout).max(0.002);
+    let loss = grazing_loss.max(s.depth_dropout).max(holes.1);
     let far_loss = (s.depth_m - 4.0).clamp(0.0, 1.0);
     p >= loss && patch + 0.2 * (p - 0.5) >= far_loss * 1.1
 }
@@ -309,9 +365,10 @@ fn projector_shadow(row: &[super::render::PixelSample], fb_px_m: f32) -> Vec<boo
     shadowed
 }
 
-/// Axial Gaussian noise then disparity quantisation to 1/8 px.
-fn kinect_noise(z: f32, fb_px_m: f32, rng: &mut ChaCha8Rng) -> f32 {
-    let sigma = 0.0012 + 0.0019 * (z - 0.4) * (z - 0.4);
+/// Axial Gaussian noise (`scale` times Nguyen et al.'s sigma) then disparity quantisation to
+/// 1/8 px.
+fn kinect_noise(z: f32, fb_px_m: f32, scale: f32, rng: &mut ChaCha8Rng) -> f32 {
+    let sigma = (0.0012 + 0.0019 * (z - 0.4) * (z - 0.4)) * scale;
     let noisy = (z + sigma * standard_normal(rng)).max(KINECT_MIN_DEPTH_M);
     let disparity = ((fb_px_m / noisy * 8.0 + 0.5) as u32) as f32 / 8.0;
     if disparity > 0.0 {

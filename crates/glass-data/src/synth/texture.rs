@@ -5,8 +5,10 @@
 //! values (half the memory of f32 texels, no decoding table) and sampled trilinearly with a
 //! mip level chosen from the pixel footprint, so that fine stripes fade to their mean colour
 //! at a distance instead of aliasing. Tiling kinds (plaster, wood, tiles, stripes, bricks, motifs,
-//! carpet, plain) are seamless; the tiles, stripes, bricks and motifs are the deliberately
-//! repetitive patterns on which appearance-only matching is ambiguous.
+//! carpet, plain, and for the wide variety concrete, woven fabric, plaid, chevron parquet,
+//! hexagonal tiles and terrazzo) are seamless; the tiles, stripes, bricks, motifs, plaid and
+//! hexagons are the deliberately repetitive patterns on which appearance-only matching is
+//! ambiguous. Posters and pictures are unique and clamped.
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -75,6 +77,46 @@ pub enum TextureSpec {
     Plain { base: Srgb, seed: u32 },
     /// A unique picture: background, shapes and lines of "text"; clamped, not tiled.
     Poster { seed: u32 },
+    /// Cast concrete: cloudy grey with pores and a formwork seam along the tile's edge.
+    Concrete { base: Srgb, seed: u32 },
+    /// Plain-weave fabric: interlaced threads of two colours, `threads` each way per tile.
+    Weave {
+        warp: Srgb,
+        weft: Srgb,
+        threads: u32,
+        seed: u32,
+    },
+    /// Tartan: the same sequence of coloured bands across and along, `repeats` per tile.
+    Plaid {
+        colours: [Srgb; 3],
+        repeats: u32,
+        seed: u32,
+    },
+    /// Chevron parquet: `columns` columns (even) of planks slanted at 45 degrees, alternately
+    /// up and down, `rows` planks per column and tile.
+    Chevron {
+        base: Srgb,
+        columns: u32,
+        rows: u32,
+        seed: u32,
+    },
+    /// Hexagonal tiles with grout, `cells` across the tile (rows chosen to keep them nearly
+    /// regular), optionally two colours.
+    HexTiles {
+        cells: u32,
+        colour_a: Srgb,
+        colour_b: Srgb,
+        grout: Srgb,
+        seed: u32,
+    },
+    /// Terrazzo: stone chips of two colours in a cement matrix.
+    Terrazzo {
+        base: Srgb,
+        chips: [Srgb; 2],
+        seed: u32,
+    },
+    /// A unique painting in a frame (a landscape or colour fields); clamped, not tiled.
+    Picture { seed: u32 },
 }
 
 /// The motif of [`TextureSpec::Motif`].
@@ -107,6 +149,7 @@ impl Texture {
         let size = size.max(4).next_power_of_two();
         let (texels, wrap) = match spec {
             TextureSpec::Poster { seed } => (paint_poster(size, *seed), Wrap::Clamp),
+            TextureSpec::Picture { seed } => (paint_picture(size, *seed), Wrap::Clamp),
             _ => (tiling_texels(spec, size), Wrap::Repeat),
         };
         Texture::from_level0(size, texels, wrap)
@@ -330,9 +373,283 @@ fn texel_srgb(spec: &TextureSpec, x: f32, y: f32) -> Srgb {
         TextureSpec::Plain { base, seed } => {
             scale(base, 1.0 + 0.06 * (fbm(x, y, 2, 3, seed) - 0.5))
         }
-        // Posters are painted whole by `paint_poster`; this value is never used.
-        TextureSpec::Poster { .. } => [0.5; 3],
+        TextureSpec::Concrete { base, seed } => concrete(base, seed, x, y),
+        TextureSpec::Weave {
+            warp,
+            weft,
+            threads,
+            seed,
+        } => weave(warp, weft, threads.max(1), seed, x, y),
+        TextureSpec::Plaid {
+            colours,
+            repeats,
+            seed,
+        } => plaid(&colours, repeats.max(1), seed, x, y),
+        TextureSpec::Chevron {
+            base,
+            columns,
+            rows,
+            seed,
+        } => chevron(
+            base,
+            columns.max(1).next_multiple_of(2),
+            rows.max(1),
+            seed,
+            x,
+            y,
+        ),
+        TextureSpec::HexTiles {
+            cells,
+            colour_a,
+            colour_b,
+            grout,
+            seed,
+        } => hex_tiles(cells.max(1), colour_a, colour_b, grout, seed, x, y),
+        TextureSpec::Terrazzo { base, chips, seed } => terrazzo(base, &chips, seed, x, y),
+        // Posters and pictures are painted whole by `paint_poster` and `paint_picture`; this
+        // value is never used.
+        TextureSpec::Poster { .. } | TextureSpec::Picture { .. } => [0.5; 3],
     }
+}
+
+fn concrete(base: Srgb, seed: u32, x: f32, y: f32) -> Srgb {
+    let cloud = fbm(x, y, 3, 5, seed) - 0.5;
+    let fine = hash_unit((x * 2048.0) as i32, (y * 2048.0) as i32, seed ^ 0x77) - 0.5;
+    // Pores: a few dark texel clusters on a 256 grid.
+    let pore = hash_unit((x * 256.0) as i32, (y * 256.0) as i32, seed ^ 0x1234) > 0.985;
+    // The formwork seam: a thin darker line along the tile's bottom edge.
+    let seam = y.min(1.0 - y) < 0.004;
+    let k = 1.0 + 0.22 * cloud + 0.06 * fine - if pore { 0.35 } else { 0.0 };
+    scale(base, if seam { k * 0.7 } else { k })
+}
+
+fn weave(warp: Srgb, weft: Srgb, threads: u32, seed: u32, x: f32, y: f32) -> Srgb {
+    let n = threads as f32;
+    let (ix, iy) = ((x * n).floor(), (y * n).floor());
+    let (fx, fy) = (x * n - ix, y * n - iy);
+    // Plain weave: the warp (vertical threads) is on top where the cell parity is even.
+    let warp_on_top = (ix as i32 + iy as i32) % 2 == 0;
+    let (colour, across) = if warp_on_top { (warp, fx) } else { (weft, fy) };
+    let profile = 0.72 + 0.28 * (across * std::f32::consts::PI).sin();
+    let fibre = hash_unit((x * 1024.0) as i32, (y * 1024.0) as i32, seed) - 0.5;
+    let slub = fbm(x, y, 8, 2, seed ^ 0x51) - 0.5;
+    scale(colour, profile * (1.0 + 0.1 * fibre + 0.12 * slub))
+}
+
+/// The band colour (0, 1 or 2) at `t` in one plaid repeat: six bands of seeded widths.
+fn plaid_band(t: f32, seed: u32) -> usize {
+    let widths: [f32; 6] = std::array::from_fn(|i| 0.3 + hash_unit(i as i32, 3, seed));
+    let total: f32 = widths.iter().sum();
+    let mut edge = 0.0;
+    for (i, w) in widths.iter().enumerate() {
+        edge += w / total;
+        if t < edge {
+            return [0, 1, 0, 2, 0, 1][i];
+        }
+    }
+    0
+}
+
+fn plaid(colours: &[Srgb; 3], repeats: u32, seed: u32, x: f32, y: f32) -> Srgb {
+    let n = repeats as f32;
+    let (tx, ty) = ((x * n).fract(), (y * n).fract());
+    let (a, b) = (colours[plaid_band(tx, seed)], colours[plaid_band(ty, seed)]);
+    // Twill: the across or the along band shows, on diagonal lines of threads.
+    let twill = ((x + y) * 512.0).floor() as i32 % 2 == 0;
+    let c = if twill {
+        mix(a, b, 0.35)
+    } else {
+        mix(a, b, 0.65)
+    };
+    let fibre = hash_unit((x * 1024.0) as i32, (y * 1024.0) as i32, seed ^ 9) - 0.5;
+    scale(c, 1.0 + 0.08 * fibre)
+}
+
+fn chevron(base: Srgb, columns: u32, rows: u32, seed: u32, x: f32, y: f32) -> Srgb {
+    let (nc, nr) = (columns as f32, rows as f32);
+    let column = (x * nc).floor();
+    let fx = x * nc - column;
+    let up = column as i32 % 2 == 0;
+    // Plank boundaries are lines y +- x = const: slanted by 45 degrees in each column.
+    let slant = (if up { fx } else { 1.0 - fx }) / nc;
+    let r = (y + slant) * nr;
+    let plank = r.floor();
+    let along = r - plank;
+    if !(0.015..=0.985).contains(&fx) || along < 0.03 {
+        return scale(base, 0.45);
+    }
+    let id = hash_unit(column as i32, (plank as i32).rem_euclid(rows as i32), seed);
+    let grain = ((along * 7.0 + fbm(x, y, 4, 3, seed ^ 0x31) * 2.0) * std::f32::consts::TAU).sin();
+    let streak = hash_unit((x * 1024.0) as i32, (y * 64.0) as i32, seed ^ 0x5) - 0.5;
+    scale(
+        base,
+        (0.82 + 0.32 * id) * (1.0 + 0.05 * grain + 0.06 * streak),
+    )
+}
+
+fn hex_tiles(
+    cells: u32,
+    colour_a: Srgb,
+    colour_b: Srgb,
+    grout: Srgb,
+    seed: u32,
+    x: f32,
+    y: f32,
+) -> Srgb {
+    // Pointy-top hexagons: centres on two rectangular lattices, B offset by half a cell each
+    // way. A regular hexagon needs rows 1/sqrt(3) of the columns: rounded to a whole number
+    // per tile (tiling), so the hexagons are stretched by a few percent.
+    let n = cells as f32;
+    let rows = (n / 3f32.sqrt()).round().max(1.0);
+    let (pw, ph) = (1.0 / n, 1.0 / rows);
+    // Isotropic units: x in cell widths; y scaled so a regular hexagon's row pitch is sqrt(3).
+    let (u, v) = (x / pw, y / ph * 3f32.sqrt());
+    let pitch = 3f32.sqrt();
+    let a = (u.round(), (v / pitch).round() * pitch);
+    let b = (
+        (u - 0.5).round() + 0.5,
+        ((v / pitch - 0.5).round() + 0.5) * pitch,
+    );
+    let d = |c: (f32, f32)| (u - c.0).powi(2) + (v - c.1).powi(2);
+    let (centre, lattice) = if d(a) <= d(b) { (a, 0) } else { (b, 1) };
+    let (qx, qy) = ((u - centre.0).abs(), (v - centre.1).abs());
+    // Distance to the hexagon's edge (inradius 0.5 cell): vertical sides and 60-degree ones.
+    let edge = 0.5 - qx.max(0.5 * qx + 0.866 * qy);
+    if edge < 0.035 {
+        return grout;
+    }
+    let ix = ((centre.0 - 0.5 * lattice as f32).round() as i32).rem_euclid(cells as i32);
+    let iy = ((centre.1 / pitch - 0.5 * lattice as f32).round() as i32).rem_euclid(rows as i32);
+    let id = hash_unit(ix * 2 + lattice, iy, seed);
+    let colour = if id < 0.5 { colour_a } else { colour_b };
+    scale(
+        colour,
+        0.92 + 0.16 * hash_unit(ix, iy * 2 + lattice, seed ^ 0x3)
+            + 0.08 * (fbm(x, y, 8, 2, seed) - 0.5),
+    )
+}
+
+fn terrazzo(base: Srgb, chips: &[Srgb; 2], seed: u32, x: f32, y: f32) -> Srgb {
+    const CELLS: i32 = 24;
+    let (gx, gy) = (x * CELLS as f32, y * CELLS as f32);
+    let (cx, cy) = (gx.floor() as i32, gy.floor() as i32);
+    for dy in -1..=1 {
+        for dx in -1..=1 {
+            let (ix, iy) = (cx + dx, cy + dy);
+            let (hx, hy) = (ix.rem_euclid(CELLS), iy.rem_euclid(CELLS));
+            if hash_unit(hx, hy, seed ^ 0xc41) > 0.7 {
+                continue; // no chip in this cell
+            }
+            let px = ix as f32 + hash_unit(hx, hy, seed ^ 0xa1);
+            let py = iy as f32 + hash_unit(hx, hy, seed ^ 0xa2);
+            let radius = 0.15 + 0.45 * hash_unit(hx, hy, seed ^ 0xa3);
+            // Angular chips: a blend of the round and the diamond distance.
+            let (ex, ey) = ((gx - px).abs(), (gy - py).abs());
+            let round = (ex * ex + ey * ey).sqrt();
+            let k = hash_unit(hx, hy, seed ^ 0xa4);
+            if round * (1.0 - k) + (ex + ey) * 0.8 * k < radius {
+                let which = (hash_unit(hx, hy, seed ^ 0xa5) < 0.6) as usize;
+                return scale(chips[which], 0.85 + 0.3 * hash_unit(hx, hy, seed ^ 0xa6));
+            }
+        }
+    }
+    let speck = hash_unit((x * 1024.0) as i32, (y * 1024.0) as i32, seed) - 0.5;
+    scale(
+        base,
+        1.0 + 0.1 * speck + 0.1 * (fbm(x, y, 4, 3, seed ^ 0x9) - 0.5),
+    )
+}
+
+/// Paints a unique framed picture of `size x size` texels (linear albedo): a landscape (sky,
+/// sun, layered hills) or soft colour fields, inside a plain frame.
+fn paint_picture(size: usize, seed: u32) -> Vec<[f32; 3]> {
+    let mut rng = ChaCha8Rng::seed_from_u64(0x91c7_0e00 ^ seed as u64);
+    let colour = |rng: &mut ChaCha8Rng, s: std::ops::Range<f32>, v: std::ops::Range<f32>| {
+        hsv_colour(rng.random(), rng.random_range(s), rng.random_range(v))
+    };
+    let frame_width = rng.random_range(0.03..0.09f32);
+    let frame_colour = colour(&mut rng, 0.0..0.5, 0.1..0.9);
+    let landscape = rng.random_bool(0.6);
+    let sky = [
+        colour(&mut rng, 0.2..0.6, 0.6..1.0),
+        colour(&mut rng, 0.1..0.5, 0.7..1.0),
+    ];
+    let sun = (
+        rng.random_range(0.2..0.8f32),
+        rng.random_range(0.15..0.4f32),
+    );
+    let sun_radius = rng.random_range(0.03..0.08f32);
+    let sun_colour = colour(&mut rng, 0.2..0.7, 0.85..1.0);
+    let hills: Vec<(f32, f32, Srgb, u32)> = (0..rng.random_range(2..5))
+        .map(|k| {
+            (
+                0.4 + 0.12 * k as f32 + rng.random_range(-0.04..0.04f32),
+                rng.random_range(0.05..0.2f32),
+                colour(&mut rng, 0.2..0.8, 0.15..0.75),
+                rng.random(),
+            )
+        })
+        .collect();
+    let fields: Vec<(f32, Srgb)> = (0..rng.random_range(2..5))
+        .map(|_| {
+            (
+                rng.random_range(0.1..0.9f32),
+                colour(&mut rng, 0.2..0.9, 0.2..0.95),
+            )
+        })
+        .collect();
+    let mut texels = vec![[0.0f32; 3]; size * size];
+    for (i, texel) in texels.iter_mut().enumerate() {
+        let x = ((i % size) as f32 + 0.5) / size as f32;
+        let y = ((i / size) as f32 + 0.5) / size as f32;
+        let border = x.min(1.0 - x).min(y.min(1.0 - y));
+        let c = if border < frame_width {
+            scale(frame_colour, 0.9 + 0.2 * (border / frame_width))
+        } else if landscape {
+            let mut c = mix(sky[0], sky[1], y * 1.4);
+            let (dx, dy) = (x - sun.0, y - sun.1);
+            if dx * dx + dy * dy < sun_radius * sun_radius {
+                c = sun_colour;
+            }
+            for (base, amplitude, hill, hill_seed) in &hills {
+                let ridge = base - amplitude * value_noise(x * 6.0, 0.5, 1 << 10, *hill_seed);
+                if y > ridge {
+                    c = scale(*hill, 1.0 + 0.4 * (y - ridge));
+                }
+            }
+            c
+        } else {
+            // Soft horizontal colour fields (a Rothko-like abstract).
+            let mut c = fields[0].1;
+            for (edge, field) in &fields[1..] {
+                c = mix(
+                    c,
+                    *field,
+                    smoothstep(((y - edge) * 25.0 + 0.5).clamp(0.0, 1.0)),
+                );
+            }
+            scale(c, 1.0 + 0.08 * (fbm(x, y, 8, 3, seed) - 0.5))
+        };
+        *texel = srgb_to_linear(c);
+    }
+    texels
+}
+
+/// HSV (each in [0, 1]) to sRGB.
+pub fn hsv_colour(h: f32, s: f32, v: f32) -> Srgb {
+    let h6 = (h.rem_euclid(1.0)) * 6.0;
+    let c = v * s;
+    let x = c * (1.0 - ((h6 % 2.0) - 1.0).abs());
+    let (r, g, b) = match h6 as u32 {
+        0 => (c, x, 0.0),
+        1 => (x, c, 0.0),
+        2 => (0.0, c, x),
+        3 => (0.0, x, c),
+        4 => (x, 0.0, c),
+        _ => (c, 0.0, x),
+    };
+    let m = v - c;
+    [r + m, g + m, b + m]
 }
 
 fn wood(base: Srgb, planks: u32, seed: u32, x: f32, y: f32) -> Srgb {

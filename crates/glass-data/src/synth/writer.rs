@@ -3,7 +3,8 @@
 //! ```text
 //! <out>/contact-sheet.png                 a few frames with their depth, for a person
 //! <out>/synth.txt                         the settings that made the data
-//! <out>/<scene>/camera-intrinsics.txt     3x3 K (numpy text layout)
+//! <out>/<scene>/camera-intrinsics.txt     3x3 K (numpy text layout), per room with the wide
+//!                                         variety
 //! <out>/<scene>/TrainSplit.txt            "sequence1" lines, as 7-Scenes
 //! <out>/<scene>/TestSplit.txt
 //! <out>/<scene>/seq-01/camera-intrinsics.txt       the same K, so the folder reads alone
@@ -22,12 +23,13 @@ use glass_geometry::{Intrinsics, Se3};
 use image::{ImageBuffer, Luma, RgbImage};
 use rayon::prelude::*;
 
-use super::contact_sheet::contact_sheet;
-use super::layout::{random_scene_with_detail, SceneDetail};
+use super::contact_sheet::{contact_sheet, contact_sheet_sized};
+use super::layout::{random_room, SceneDetail};
 use super::noise::{SensorModel, SensorOptions};
 use super::render::{render, RenderCamera};
 use super::scene::Scene;
 use super::trajectory::{hand_held_with, CameraModel, WalkPlan};
+use super::variety::{room_intrinsics, SensorVariety, Variety};
 use crate::error::{DataError, Result};
 use crate::frames::FrameFolder;
 use crate::io::{write_atomic, write_png_rgb};
@@ -46,6 +48,7 @@ pub struct SynthConfig {
     /// Image size in pixels.
     pub width: usize,
     pub height: usize,
+    /// The camera of every room with the narrow variety (the wide one draws one per room).
     pub intrinsics: Intrinsics,
     pub sensor: SensorOptions,
     /// Texture and shadow-map resolution ([`SceneDetail::FULL`] unless testing).
@@ -57,6 +60,11 @@ pub struct SynthConfig {
     /// How the walks of a room relate: each roams from its own start (the default), or all
     /// tour the same stations of the room (held-out walks then view what training walks viewed).
     pub walks: WalkPlan,
+    /// How much rooms, cameras and sensors vary ([`Variety::Narrow`]: today's renderer).
+    pub variety: Variety,
+    /// Rooms on the contact sheet: up to 4 show two frames each; more show one frame each
+    /// (the middle of the first walk), four rooms to a row.
+    pub sheet_rooms: u32,
 }
 
 impl Default for SynthConfig {
@@ -75,6 +83,8 @@ impl Default for SynthConfig {
             detail: SceneDetail::FULL,
             only_walk: None,
             walks: WalkPlan::Roaming,
+            variety: Variety::Narrow,
+            sheet_rooms: 4,
         }
     }
 }
@@ -140,9 +150,22 @@ impl SynthConfig {
         sequence >= self.sequences - test
     }
 
+    /// The camera of room 0 (of every room with the narrow variety).
     pub fn camera(&self) -> CameraModel {
+        self.room_camera(0)
+    }
+
+    /// The camera of room `scene_index`.
+    pub fn room_camera(&self, scene_index: u32) -> CameraModel {
         CameraModel {
-            intrinsics: self.intrinsics,
+            intrinsics: room_intrinsics(
+                self.variety,
+                self.intrinsics,
+                self.seed,
+                scene_index,
+                self.width,
+                self.height,
+            ),
             width: self.width,
             height: self.height,
         }
@@ -264,8 +287,9 @@ fn render_scenes(
             continue;
         }
         let scene_dir = out.join(scene_name(scene_index));
-        let scene = random_scene_with_detail(config.seed, scene_index, config.detail);
-        write_scene_files(&scene_dir, config)?;
+        let scene = random_room(config.variety, config.seed, scene_index, config.detail);
+        let camera = config.room_camera(scene_index);
+        write_scene_files(&scene_dir, config, &camera.intrinsics)?;
         for sequence in 0..config.sequences {
             if config.only_walk.is_some_and(|(_, q)| q != sequence) {
                 continue;
@@ -274,6 +298,7 @@ fn render_scenes(
                 scene: &scene,
                 scene_dir: &scene_dir,
                 config,
+                camera,
                 scene_index,
                 sequence,
             };
@@ -317,10 +342,10 @@ fn check_output(out: &Path, overwrite: bool) -> Result<()> {
     }
 }
 
-fn write_scene_files(scene_dir: &Path, config: &SynthConfig) -> Result<()> {
+fn write_scene_files(scene_dir: &Path, config: &SynthConfig, k: &Intrinsics) -> Result<()> {
     write_atomic(
         scene_dir.join("camera-intrinsics.txt"),
-        intrinsics_text(&config.intrinsics).as_bytes(),
+        intrinsics_text(k).as_bytes(),
     )?;
     let split = |test: bool| -> String {
         (0..config.sequences)
@@ -338,6 +363,8 @@ struct SequenceJob<'a> {
     scene: &'a Scene,
     scene_dir: &'a Path,
     config: &'a SynthConfig,
+    /// This room's camera.
+    camera: CameraModel,
     scene_index: u32,
     sequence: u32,
 }
@@ -357,11 +384,11 @@ impl SequenceJob<'_> {
         if overwrite {
             remove_stale_frames(&dir)?;
         }
-        let intrinsics = intrinsics_text(&config.intrinsics);
+        let intrinsics = intrinsics_text(&self.camera.intrinsics);
         write_atomic(dir.join("camera-intrinsics.txt"), intrinsics.as_bytes())?;
         let frames = config.sequence_frames(self.sequence) as usize;
         let (seed, scene, sequence) = (config.seed, self.scene_index, self.sequence);
-        let model = config.camera();
+        let model = self.camera;
         let trajectory = hand_held_with(
             self.scene,
             model,
@@ -371,7 +398,8 @@ impl SequenceJob<'_> {
             sequence,
             config.walks,
         );
-        let sensor = SensorModel::new(config.sensor, seed, scene, sequence);
+        let variety = SensorVariety::draw(config.variety, seed, scene, sequence);
+        let sensor = SensorModel::with_variety(config.sensor, seed, scene, sequence, variety);
         trajectory
             .camera_to_world
             .par_iter()
@@ -381,7 +409,7 @@ impl SequenceJob<'_> {
                     return Ok(()); // the I/O error is reported by the caller
                 }
                 let camera = RenderCamera {
-                    intrinsics: config.intrinsics,
+                    intrinsics: model.intrinsics,
                     width: config.width,
                     height: config.height,
                     camera_to_world: *pose,
@@ -560,6 +588,11 @@ fn settings_text(config: &SynthConfig) -> String {
         .only_walk
         .map(|(scene, seq)| format!("only: {} {}\n", scene_name(scene), sequence_name(seq)))
         .unwrap_or_default()
+        // Only the wide variety says so: narrow settings files stay as they were.
+        + match config.variety {
+            Variety::Narrow => "",
+            Variety::Wide => "variety: wide (intrinsics: per room, in each camera-intrinsics.txt)\n",
+        }
 }
 
 /// Reads a few written frames back (through [`FrameFolder`], as any reader would) and writes
@@ -567,6 +600,14 @@ fn settings_text(config: &SynthConfig) -> String {
 /// the middle of the last sequence).
 fn write_contact_sheet(out: &Path, config: &SynthConfig, path: &Path) -> Result<()> {
     let mut frames = Vec::new();
+    if config.sheet_rooms > 4 && config.only_walk.is_none() {
+        for scene_index in 0..config.scenes.min(config.sheet_rooms) {
+            let dir = out.join(scene_name(scene_index)).join(sequence_name(0));
+            let frame = FrameFolder::open(&dir, None)?.read_frame(config.sequence_frames(0) / 2)?;
+            frames.push((frame.rgb, frame.depth));
+        }
+        return write_png_rgb(path, &contact_sheet_sized(&frames, 4, 0.5, 5.0, 160));
+    }
     // The first and the middle frame of a room's first and last walk; of one walk alone, its
     // first and middle frame.
     let rooms: Vec<(u32, [u32; 2])> = match config.only_walk {
