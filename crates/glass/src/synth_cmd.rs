@@ -6,7 +6,10 @@ use std::path::PathBuf;
 use std::time::Instant;
 
 use anyhow::{Context, Result};
-use glass_data::synth::{write_dataset, SensorOptions, SynthConfig, WalkPlan};
+use glass_data::synth::{
+    scale_intrinsics, write_dataset, SensorOptions, SynthConfig, Variety, WalkPlan,
+};
+use glass_geometry::Intrinsics;
 use indicatif::{ProgressBar, ProgressStyle};
 
 use crate::BadInput;
@@ -50,6 +53,31 @@ pub struct SynthArgs {
     /// (--frames 1500 with 3 sequences) for a walk to cover the tour.
     #[arg(long)]
     pub shared_tour: bool,
+    /// How much rooms, cameras and sensors vary. `narrow` (the default) is the renderer the
+    /// bundled models were trained on, byte for byte. `wide` randomises the domain: room size
+    /// (3-8.5 m sides, 2.3-3.4 m high) and shape (L, chimney breast), furniture counts and
+    /// kinds, 17 texture families, 1-4 lights of 2700-6500 K, ambient level; per room the
+    /// intrinsics (fx = fy in 480-640 px at 640x480, principal point within 6 px of the
+    /// centre); per walk the exposure, white balance, blur and motion blur, noise, depth noise
+    /// and holes (docs/synthetic-data.md has the ranges).
+    #[arg(long, value_enum, default_value_t = VarietyArg::Narrow)]
+    pub variety: VarietyArg,
+    /// Image width in pixels; intrinsics scale with width / 640 (same field of view).
+    #[arg(long, default_value_t = 640)]
+    pub width: usize,
+    /// Image height in pixels (with the default 4:3 of 640x480 as --width sets it).
+    #[arg(long, default_value_t = 480)]
+    pub height: usize,
+    /// Rooms on the contact sheet: up to 4 show two frames each; more show one each (the
+    /// middle frame of the first walk), four to a row.
+    #[arg(long, default_value_t = 4)]
+    pub sheet_rooms: u32,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum VarietyArg {
+    Narrow,
+    Wide,
 }
 
 pub fn run(args: &SynthArgs) -> Result<()> {
@@ -67,6 +95,14 @@ pub fn run(args: &SynthArgs) -> Result<()> {
         } else {
             WalkPlan::Roaming
         },
+        width: args.width,
+        height: args.height,
+        intrinsics: scale_intrinsics(&Intrinsics::KINECT_V1, args.width, args.height),
+        variety: match args.variety {
+            VarietyArg::Narrow => Variety::Narrow,
+            VarietyArg::Wide => Variety::Wide,
+        },
+        sheet_rooms: args.sheet_rooms,
         ..SynthConfig::default()
     };
     config.validate().context("glass synth")?;

@@ -8,7 +8,9 @@
 //! - `synth_frame_640x480_png`: the frame plus its colour and 16-bit depth PNG encoding;
 //! - `synth_sensor_rgb_640x480`, `synth_sensor_depth_640x480`: the colour and depth sensor
 //!   models alone, on one rendered frame;
-//! - `synth_scene_build`: generating a room (layout, textures, BVH, shadow maps).
+//! - `synth_scene_build`: generating a room (layout, textures, BVH, shadow maps);
+//! - `synth_frame_640x480_wide`, `synth_scene_build_wide`: the same for room 0 of the bench
+//!   seed with the wide variety (its own intrinsics and walk sensor).
 //!
 //! Each also reports `cpu_ms`, the process CPU time per call (user + system, Linux): on a
 //! machine that other work loads, wall time overstates the cost and `cpu_ms / threads` is
@@ -17,7 +19,8 @@
 use anyhow::Result;
 use glass_data::synth::writer::{encode_depth_png, sensor_frame};
 use glass_data::synth::{
-    hand_held, random_scene, render, RenderCamera, SensorModel, SensorOptions, SynthConfig,
+    hand_held, random_scene, random_scene_wide, render, RenderCamera, SceneDetail, SensorModel,
+    SensorOptions, SensorVariety, SynthConfig, Variety,
 };
 
 use super::{time_median, BenchOptions, Measurement, Reporter};
@@ -74,6 +77,32 @@ pub fn run(opts: &BenchOptions) -> Result<()> {
     let rendered = render(&scene, &camera(0));
     let rgb = timed(runs, || sensor.image(&rendered, 0));
     let depth = timed(runs, || sensor.depth_mm(&rendered, &config.intrinsics, 0));
+    let (wide_scene_ms, wide_scene_cpu_ms, wide_scene) =
+        timed(1, || random_scene_wide(SEED, 0, SceneDetail::FULL));
+    let wide_config = SynthConfig {
+        variety: Variety::Wide,
+        seed: SEED,
+        ..SynthConfig::default()
+    };
+    let wide_camera = wide_config.room_camera(0);
+    let wide_trajectory = hand_held(&wide_scene, wide_camera, POSES, SEED, 0, 0);
+    let wide_sensor = SensorModel::with_variety(
+        SensorOptions::default(),
+        SEED,
+        0,
+        0,
+        SensorVariety::draw(Variety::Wide, SEED, 0, 0),
+    );
+    let wide_frame = timed(runs, || {
+        let i = pose();
+        let camera = RenderCamera {
+            intrinsics: wide_camera.intrinsics,
+            width: config.width,
+            height: config.height,
+            camera_to_world: wide_trajectory.camera_to_world[i % POSES],
+        };
+        sensor_frame(&wide_scene, &camera, &wide_sensor, i)
+    });
     let size = format!("{}x{}", config.width, config.height);
     for (name, (ms, cpu_ms, _)) in [
         ("synth_frame_640x480", (frame.0, frame.1, ())),
@@ -82,15 +111,25 @@ pub fn run(opts: &BenchOptions) -> Result<()> {
         ("synth_sensor_rgb_640x480", (rgb.0, rgb.1, ())),
         ("synth_sensor_depth_640x480", (depth.0, depth.1, ())),
         ("synth_scene_build", (scene_ms, scene_cpu_ms, ())),
+        ("synth_frame_640x480_wide", (wide_frame.0, wide_frame.1, ())),
+        (
+            "synth_scene_build_wide",
+            (wide_scene_ms, wide_scene_cpu_ms, ()),
+        ),
     ] {
         let mut m = Measurement::new(name, ms).with_extra("threads", threads);
         if let Some(cpu) = cpu_ms {
             m = m.with_extra("cpu_ms", (cpu * 10.0).round() / 10.0);
         }
-        if name != "synth_scene_build" {
+        let solids = if name.ends_with("_wide") {
+            wide_scene.solids.len()
+        } else {
+            scene.solids.len()
+        };
+        if !name.starts_with("synth_scene_build") {
             m = m
                 .with_extra("size", size.clone())
-                .with_extra("solids", scene.solids.len());
+                .with_extra("solids", solids);
         }
         reporter.report(&m)?;
     }
