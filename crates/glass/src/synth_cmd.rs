@@ -56,7 +56,7 @@ pub struct SynthArgs {
     /// How much rooms, cameras and sensors vary. `narrow` (the default) is the renderer the
     /// bundled models were trained on, byte for byte. `wide` randomises the domain: room size
     /// (3-8.5 m sides, 2.3-3.4 m high) and shape (L, chimney breast), furniture counts and
-    /// kinds, 17 texture families, 1-4 lights of 2700-6500 K, ambient level; per room the
+    /// kinds, 16 texture families, 1-4 lights of 2700-6500 K, ambient level; per room the
     /// intrinsics (fx = fy in 480-640 px at 640x480, principal point within 6 px of the
     /// centre); per walk the exposure, white balance, blur and motion blur, noise, depth noise
     /// and holes (docs/synthetic-data.md has the ranges).
@@ -65,7 +65,8 @@ pub struct SynthArgs {
     /// Image width in pixels; intrinsics scale with width / 640 (same field of view).
     #[arg(long, default_value_t = 640)]
     pub width: usize,
-    /// Image height in pixels (with the default 4:3 of 640x480 as --width sets it).
+    /// Image height in pixels: cy scales with height / 480; the focal lengths follow --width
+    /// (square pixels), so keep 4:3 for 640x480's field of view.
     #[arg(long, default_value_t = 480)]
     pub height: usize,
     /// Rooms on the contact sheet: up to 4 show two frames each; more show one each (the

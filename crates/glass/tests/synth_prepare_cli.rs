@@ -1,7 +1,7 @@
 //! `glass synth` output goes through `glass prepare 7scenes` unchanged and yields train and test
 //! pairs above the 7-Scenes overlap threshold, whose ground truth (glass-data's `gt::compute`)
 //! has pixel-point pairs and positive patch pairs. A small clean render (1 scene, 2 walks of
-//! 50 frames) keeps it within seconds.
+//! 50 frames) keeps it within seconds; a wide-variety render at 320x240 goes through too.
 
 mod common;
 
@@ -111,4 +111,61 @@ fn shared_tour_walks_are_other_paths_than_roaming_ones() {
         assert!((0..2).all(|f| !pose(&tour, f).is_empty()), "{seq}");
         assert_ne!(pose(&roaming, 0), pose(&tour, 0), "{seq}");
     }
+}
+
+/// `--variety wide --width 320 --height 240` reaches the renderer, and `glass prepare 7scenes`
+/// reads what it writes: the room's own camera (fx = fy in 480-640 px at 640x480, so 240-320
+/// at 320x240), 320x240 images, train and test pairs.
+#[test]
+fn a_wide_variety_render_at_320x240_prepares_into_pairs() {
+    let dir = tempfile::tempdir().unwrap();
+    let (raw, prepared) = (dir.path().join("raw"), dir.path().join("prepared"));
+    let (raw_s, out_s) = (raw.to_str().unwrap(), prepared.to_str().unwrap());
+    common::ok(&common::glass(&[
+        "synth",
+        "--out",
+        raw_s,
+        "--scenes",
+        "1",
+        "--frames",
+        "100",
+        "--sequences",
+        "2",
+        "--seed",
+        "5000",
+        "--variety",
+        "wide",
+        "--width",
+        "320",
+        "--height",
+        "240",
+    ]));
+    let settings = std::fs::read_to_string(raw.join("synth.txt")).unwrap();
+    assert!(settings.contains("variety: wide"), "{settings}");
+    let k = glass_geometry::Intrinsics::read(raw.join("synth-000/camera-intrinsics.txt")).unwrap();
+    assert!(k.fx == k.fy && (240.0..320.0).contains(&k.fx), "{k:?}");
+    common::ok(&common::glass(&[
+        "prepare",
+        "7scenes",
+        "--raw",
+        raw_s,
+        "--out",
+        out_s,
+        "--pixel-stride",
+        "2",
+    ]));
+    let bench = MatrBenchmark::open(&prepared).unwrap();
+    let (train, test) = (
+        bench.read_split("train").unwrap(),
+        bench.read_split("test").unwrap(),
+    );
+    assert!(
+        !train.is_empty() && !test.is_empty(),
+        "{} train, {} test pairs",
+        train.len(),
+        test.len()
+    );
+    let sample = bench.load(&train[0]).unwrap();
+    assert_eq!(sample.intrinsics, k);
+    assert_eq!((sample.image.width(), sample.image.height()), (320, 240));
 }

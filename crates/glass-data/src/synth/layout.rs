@@ -7,6 +7,9 @@
 //! depend on how many other scenes are generated or on thread scheduling. At least one large
 //! surface carries a repetitive pattern (tiles, stripes, bricks or motifs), the case GLASS's
 //! geometry-aware features are meant for.
+//!
+//! These are the narrow rooms; [`random_scene_wide`] builds the wide variety's from the same
+//! furniture with wider ranges (see [`super::variety`]), and [`random_room`] picks by variety.
 
 use std::f32::consts::{FRAC_PI_2, PI, TAU};
 

@@ -11,7 +11,7 @@
 //! - [`noise`]: the RGB-D sensor (exposure, blur, noise; Kinect-like depth noise and holes);
 //! - [`variety`]: how much rooms, cameras and sensors vary: [`Variety::Narrow`] (the default,
 //!   the renderer the bundled models were trained on, byte for byte) or [`Variety::Wide`]
-//!   (domain randomisation: room size and shape, furniture, 17 texture families, lights,
+//!   (domain randomisation: room size and shape, furniture, 16 texture families, lights,
 //!   intrinsics, exposure, white balance, blur, noise, depth noise and holes);
 //! - [`writer`]: 7-Scenes files (`frame-XXXXXX.{color.png,depth.png,pose.txt}`, intrinsics,
 //!   splits) and [`contact_sheet`], a picture for a person.

@@ -413,7 +413,7 @@ fn texel_srgb(spec: &TextureSpec, x: f32, y: f32) -> Srgb {
 }
 
 fn concrete(base: Srgb, seed: u32, x: f32, y: f32) -> Srgb {
-    let cloud = fbm(x, y, 3, 5, seed) - 0.5;
+    let cloud = fbm(x, y, 4, 5, seed) - 0.5;
     let fine = hash_unit((x * 2048.0) as i32, (y * 2048.0) as i32, seed ^ 0x77) - 0.5;
     // Pores: a few dark texel clusters on a 256 grid.
     let pore = hash_unit((x * 256.0) as i32, (y * 256.0) as i32, seed ^ 0x1234) > 0.985;
@@ -876,6 +876,77 @@ mod tests {
         let b = tex.sample(1.0, 0.3, 1.0);
         for c in 0..3 {
             assert!((a[c] - b[c]).abs() < 1e-6);
+        }
+    }
+
+    #[test]
+    fn the_wide_families_tile_seamlessly_and_are_not_flat() {
+        let (a, b, c) = ([0.8, 0.6, 0.4], [0.2, 0.3, 0.5], [0.5, 0.8, 0.3]);
+        let specs = [
+            TextureSpec::Concrete { base: a, seed: 1 },
+            TextureSpec::Weave {
+                warp: a,
+                weft: b,
+                threads: 32,
+                seed: 2,
+            },
+            TextureSpec::Plaid {
+                colours: [a, b, c],
+                repeats: 3,
+                seed: 3,
+            },
+            TextureSpec::Chevron {
+                base: a,
+                columns: 4,
+                rows: 6,
+                seed: 4,
+            },
+            TextureSpec::HexTiles {
+                cells: 6,
+                colour_a: a,
+                colour_b: b,
+                grout: c,
+                seed: 5,
+            },
+            TextureSpec::Terrazzo {
+                base: a,
+                chips: [b, c],
+                seed: 6,
+            },
+        ];
+        for spec in &specs {
+            let tex = Texture::generate(spec, 128);
+            // Across the tile border the pattern goes on: the step between the last and the
+            // first column (row) is no larger than the largest step between two inside.
+            let level = &tex.levels[0];
+            let at = |x: usize, y: usize| level.texels[block_index(x % 128, y % 128, 128)];
+            for across in [false, true] {
+                let step = |k: usize| -> f32 {
+                    (0..128)
+                        .map(|j| {
+                            let (p, q) = if across {
+                                (at(j, k), at(j, k + 1))
+                            } else {
+                                (at(k, j), at(k + 1, j))
+                            };
+                            (0..3)
+                                .map(|c| (p[c] as f32 - q[c] as f32).abs())
+                                .sum::<f32>()
+                        })
+                        .sum::<f32>()
+                };
+                let inside = (0..127).map(step).fold(0.0f32, f32::max);
+                assert!(step(127) <= inside, "{spec:?}: {} vs {inside}", step(127));
+            }
+            let mean = tex.mean();
+            let spread = (0..128 * 128)
+                .map(|i| {
+                    let t = level.texels[i];
+                    (t[0] as f32 / 65535.0 - mean[0]).abs()
+                })
+                .sum::<f32>()
+                / (128.0 * 128.0);
+            assert!(spread > 0.005, "{spec:?}: flat ({spread})");
         }
     }
 

@@ -15,9 +15,9 @@
 //! - shape: a box, an L (a floor-to-ceiling block cut out of one corner), a chimney breast (a
 //!   block protruding from a wall) or both;
 //! - 2-11 pieces of furniture along the walls with per-room weights over the kinds (a room of
-//!   bookshelves, one of crates), 0-3 items in the middle, 0-3 wall shelves, 0-7 posters and
-//!   pictures;
-//! - floor, walls, ceiling and furniture from 17 procedural texture families (plaster, plain
+//!   bookshelves, one of crates), 0-2 items in the middle (0-4 above 30 m^2), 0-3 wall
+//!   shelves, 0-7 posters and pictures;
+//! - floor, walls, ceiling and furniture from 16 procedural texture families (plaster, plain
 //!   paint, wood planks, chevron parquet, tiles, hexagonal tiles, terrazzo, concrete, carpet,
 //!   woven fabric, plaid, stripes, bricks, motif wallpaper, posters, pictures), colours drawn
 //!   over the whole hue circle;
