@@ -4,8 +4,9 @@
 # Each group is a prepared benchmark, scored by scripts/recipes/reliability-fit.sh with `glass eval --pairs-csv`:
 #   WORK/proto-tour-q5 test  seen by the synthetic model: walk 3 of its 4 training rooms (every 5th
 #                            frame a query; built by scripts/recipes/protocol-data.sh SETS=tour)
-#   WORK/proto-rk-q5 val     seen by the Red Kitchen model: frames 600-699 of its track (every 5th
-#                            frame a query; protocol-data.sh SETS=rk)
+#   WORK/proto-rk-q1 val     seen by the Red Kitchen model: frames 600-699 of its track, every frame
+#                            a query (the raw tree of protocol-data.sh SETS=rk, prepared here with
+#                            --query-every 1: 265 pairs, the 54 of proto-rk-q5's val among them)
 #   WORK/rel-new-rooms       8 synthetic rooms of seed 5000, never trained on (one query per block)
 #   WORK/rel-sun3d           the SUN3D study room (two runs of 50 frames; every 5th frame a query),
 #                            a real scene no model saw, for checking only (its terms: SOURCE.md)
@@ -21,6 +22,9 @@ PREP=(--voxel-m 0.05 --overlap-tolerance-m 0.075)
 mkdir -p "$WORK"
 
 SETS="tour rk" bash scripts/recipes/protocol-data.sh "$WORK"
+
+[ -f "$WORK/proto-rk-q1/metadata/val.pkl" ] ||
+    "$GLASS" prepare 7scenes --raw "$WORK/proto-rk-raw" --out "$WORK/proto-rk-q1" "${PREP[@]}" --query-every 1
 
 [ -d "$WORK/rel-synth-new" ] || "$GLASS" synth --out "$WORK/rel-synth-new" --scenes 8 --seed 5000
 [ -f "$WORK/rel-new-rooms/metadata/test.pkl" ] ||

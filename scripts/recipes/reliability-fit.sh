@@ -30,7 +30,7 @@ fit_model() { # MODEL BUNDLE SEEN_NAME SEEN_DATA SEEN_SPLIT
     local model="$1" bundle="$2"
     score "$bundle" "$model" "$3" "$4" "$5"
     [ "$3" = tour-walk3 ] || score "$bundle" "$model" tour-walk3 "$WORK/proto-tour-q5" test
-    [ "$3" = rk-600-699 ] || score "$bundle" "$model" rk-600-699 "$WORK/proto-rk-q5" val
+    [ "$3" = rk-600-699 ] || score "$bundle" "$model" rk-600-699 "$WORK/proto-rk-q1" val
     score "$bundle" "$model" new-rooms "$WORK/rel-new-rooms" all
     score "$bundle" "$model" sun3d "$WORK/rel-sun3d" all
     local csvs=("$REL/$model/$3.csv")
@@ -44,4 +44,4 @@ fit_model() { # MODEL BUNDLE SEEN_NAME SEEN_DATA SEEN_SPLIT
 }
 
 fit_model synthetic crates/glass/assets/demo-tiny-glass.safetensors tour-walk3 "$WORK/proto-tour-q5" test
-fit_model redkitchen crates/glass/assets/redkitchen-tiny-glass.safetensors rk-600-699 "$WORK/proto-rk-q5" val
+fit_model redkitchen crates/glass/assets/redkitchen-tiny-glass.safetensors rk-600-699 "$WORK/proto-rk-q1" val

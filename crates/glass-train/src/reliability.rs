@@ -4,8 +4,9 @@
 //! all-inlier, *given* the inlier ratio it found): it reads 0.999 for a pose metres off that 8
 //! matches agree on. What a user needs is P(RMSE < 0.1 m), the paper's registration criterion.
 //! It is estimated here from what the pipeline knows without ground truth, the [`Signals`] of a
-//! registration, by a logistic regression ([`Calibration`]) fitted on evaluated pairs whose
-//! truth is known (`glass eval --pairs-csv`, then `glass calibrate`), and stored in the
+//! registration, by a logistic regression whose score is then mapped to a probability by an
+//! isotonic (monotone) fit ([`Calibration`]), both fitted on evaluated pairs whose truth is
+//! known (`glass eval --pairs-csv`, then `glass calibrate`), and stored in the
 //! checkpoint's metadata under [`CALIBRATION_KEY`], so that the probability travels with the
 //! weights it belongs to (re-training or averaging writes a checkpoint without it).
 //!
@@ -227,6 +228,14 @@ pub struct Calibration {
     pub bias: f64,
     /// Coefficient per standardised feature.
     pub weights: Vec<f64>,
+    /// The isotonic map from the logistic score `z` to the probability, a step function:
+    /// knots `(z_max, p)`, both increasing, `p` for every score up to `z_max` and above the
+    /// previous knot's (the last `p` beyond the last knot). The
+    /// logistic regression ranks the pairs; pooled over places a model has seen and scenes it
+    /// fails on, its own sigmoid is too confident in the middle (ECE 0.11 on the Red Kitchen
+    /// pairs), which this map, fitted on the same pairs, corrects.
+    #[serde(default)]
+    pub isotonic: Vec<(f64, f64)>,
     /// A pose is called reliable when its success probability is at least this.
     pub threshold: f64,
     /// What it was fitted on: per group (file stem), its pairs and its successes.
@@ -248,15 +257,23 @@ impl Calibration {
     /// P(RMSE < 0.1 m) of a registration with `signals`; 0 without a pose.
     pub fn probability(&self, signals: Option<&Signals>) -> f64 {
         let Some(s) = signals else { return 0.0 };
-        let x = s.features();
-        let z = self.bias
+        let z = self.score(s);
+        if self.isotonic.is_empty() {
+            return sigmoid(z);
+        }
+        interpolate(&self.isotonic, z)
+    }
+
+    /// The logistic regression's score (log-odds) of `signals`.
+    pub fn score(&self, signals: &Signals) -> f64 {
+        let x = signals.features();
+        self.bias
             + x.iter()
                 .zip(&self.mean)
                 .zip(&self.std)
                 .zip(&self.weights)
                 .map(|(((x, m), sd), w)| w * (x - m) / sd)
-                .sum::<f64>();
-        sigmoid(z)
+                .sum::<f64>()
     }
 
     /// Checks the calibration fits this build's signals (names, lengths, finite numbers).
@@ -276,11 +293,75 @@ impl Calibration {
         if !numbers.clone().all(|v| v.is_finite()) || !self.std.iter().all(|s| *s > 0.0) {
             return Err("it holds a non-finite number or a non-positive std".to_string());
         }
+        let knots_ok = self
+            .isotonic
+            .windows(2)
+            .all(|w| w[0].0 < w[1].0 && w[0].1 <= w[1].1)
+            && self
+                .isotonic
+                .iter()
+                .all(|(z, p)| z.is_finite() && (0.0..=1.0).contains(p));
+        if !knots_ok {
+            return Err("its isotonic knots are not increasing probabilities".to_string());
+        }
         if !(0.0..=1.0).contains(&self.threshold) {
             return Err(format!("threshold {} is not in [0, 1]", self.threshold));
         }
         Ok(())
     }
+}
+
+/// The step function of `knots` at `z`: the `p` of the first knot whose `z_max` is at least
+/// `z`, the last one's beyond. (Linear interpolation between block means gave the failures
+/// spread across a wide first block probabilities up to its neighbour's.)
+fn interpolate(knots: &[(f64, f64)], z: f64) -> f64 {
+    let i = knots.partition_point(|k| k.0 < z).min(knots.len() - 1);
+    knots[i].1
+}
+
+/// Isotonic regression of the outcomes on the scores (pool-adjacent-violators), as the steps of
+/// [`interpolate`]: each pooled block's largest score and probability. The pairs enter in runs of [`isotonic_run`] consecutive
+/// scores, so that no block is smaller than that: with a few hundred pairs, blocks of one or
+/// two pairs make steps that the next pairs do not follow (on the Red Kitchen pairs, held-out
+/// ECE 0.05-0.15 over split seeds without it). A block's probability is
+/// (successes + 0.5) / (pairs + 1): a block of 5 failures says 8 %, not 0.
+fn isotonic_knots(mut scored: Vec<(f64, bool)>) -> Vec<(f64, f64)> {
+    scored.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let successes = scored.iter().filter(|s| s.1).count();
+    let run = isotonic_run(successes, scored.len() - successes);
+    // (largest score, successes, pairs) per block.
+    let mut blocks: Vec<(f64, f64, f64)> = Vec::new();
+    for chunk in scored.chunks(run) {
+        let z = chunk[chunk.len() - 1].0;
+        let y: f64 = chunk.iter().map(|c| f64::from(u8::from(c.1))).sum();
+        blocks.push((z, y, chunk.len() as f64));
+        while blocks.len() > 1 {
+            let (b, a) = (blocks[blocks.len() - 1], blocks[blocks.len() - 2]);
+            if a.1 / a.2 < b.1 / b.2 {
+                break;
+            }
+            blocks.pop();
+            let last = blocks.len() - 1;
+            blocks[last] = (b.0, a.1 + b.1, a.2 + b.2);
+        }
+    }
+    let mut knots: Vec<(f64, f64)> = blocks
+        .iter()
+        .map(|&(z, s, n)| (z, (s + 0.5) / (n + 1.0)))
+        .collect();
+    // The smoothing can put a small block above the next one: keep the map non-decreasing.
+    for i in 1..knots.len() {
+        knots[i].1 = knots[i].1.max(knots[i - 1].1);
+    }
+    knots.dedup_by(|b, a| b.0 <= a.0);
+    knots
+}
+
+/// Pairs per run of [`isotonic_knots`]: a tenth of the rarer outcome's pairs, at least 1. (A
+/// share of all pairs made runs of 59 for the Red Kitchen model, whose 1,400 failures in
+/// other scenes left its 90 successes two runs.)
+fn isotonic_run(successes: usize, failures: usize) -> usize {
+    (successes.min(failures) / 10).max(1)
 }
 
 fn sigmoid(z: f64) -> f64 {
@@ -404,6 +485,7 @@ pub fn fit(groups: &[(String, Vec<Outcome>)], precision_target: f64) -> Result<C
         std,
         bias: beta[0],
         weights: beta.iter().skip(1).copied().collect(),
+        isotonic: Vec::new(),
         threshold: 0.99,
         fitted_on: groups
             .iter()
@@ -417,6 +499,12 @@ pub fn fit(groups: &[(String, Vec<Outcome>)], precision_target: f64) -> Result<C
             })
             .collect(),
     };
+    calibration.isotonic = isotonic_knots(
+        posed
+            .iter()
+            .map(|(s, y)| (calibration.score(s), *y))
+            .collect(),
+    );
     let outcomes: Vec<Outcome> = groups.iter().flat_map(|(_, o)| o.iter().copied()).collect();
     calibration.threshold = (50..100)
         .map(|t| f64::from(t) / 100.0)
@@ -582,8 +670,10 @@ pub fn verdict(signals: Option<&Signals>, probability: f64, threshold: f64) -> S
     match signals {
         Some(_) if probability >= threshold => format!("registered ({chance})"),
         Some(s) => format!(
-            "not reliable: {} inliers of {}, {chance}",
-            s.inliers, s.correspondences
+            "not reliable: {} inliers of {}, {chance} (reliable from {:.0} %)",
+            s.inliers,
+            s.correspondences,
+            100.0 * threshold
         ),
         None => "not reliable: no pose".to_string(),
     }
@@ -678,6 +768,7 @@ mod tests {
             std: vec![1.0; 8],
             bias: 0.0,
             weights: vec![0.0; 8],
+            isotonic: vec![],
             threshold: 0.5,
             fitted_on: vec![],
         };
@@ -710,8 +801,28 @@ mod tests {
         assert!((t.precision() - 0.5).abs() < 1e-12);
         assert_eq!(
             verdict(Some(&signals(8, 1.0)), 0.03, 0.5),
-            "not reliable: 8 inliers of 100, estimated 3 % chance that the pose is within 10 cm"
+            "not reliable: 8 inliers of 100, estimated 3 % chance that the pose is within 10 cm \
+             (reliable from 50 %)"
         );
+    }
+
+    #[test]
+    fn the_isotonic_map_is_monotone_and_pools_violators() {
+        // Scores 1..6 with outcomes 0 1 0 1 1 1: (2, 3) pool into one block of 1 in 2.
+        let scored: Vec<(f64, bool)> = [0, 1, 0, 1, 1, 1]
+            .iter()
+            .enumerate()
+            .map(|(i, &y)| ((i + 1) as f64, y == 1))
+            .collect();
+        let knots = isotonic_knots(scored);
+        assert_eq!(knots.len(), 3, "{knots:?}");
+        assert!((knots[0].0 - 1.0).abs() < 1e-12 && (knots[0].1 - 0.25).abs() < 1e-12);
+        assert!((knots[1].0 - 3.0).abs() < 1e-12 && (knots[1].1 - 0.5).abs() < 1e-12);
+        assert!((knots[2].0 - 6.0).abs() < 1e-12 && (knots[2].1 - 3.5 / 4.0).abs() < 1e-12);
+        assert!((interpolate(&knots, 0.0) - 0.25).abs() < 1e-12);
+        assert!((interpolate(&knots, 2.5) - 0.5).abs() < 1e-12);
+        assert!((interpolate(&knots, 3.5) - 0.875).abs() < 1e-12);
+        assert!((interpolate(&knots, 9.0) - 0.875).abs() < 1e-12);
     }
 
     #[test]

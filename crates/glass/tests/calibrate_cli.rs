@@ -1,14 +1,15 @@
 //! The reliability calibration through the binary: `glass eval --pairs-csv` writes the signals,
 //! `glass calibrate` fits and stores a calibration, `glass eval` then prints the reliability
 //! table, and `glass register` gives the success probability, the verdict and, with
-//! `--fail-unreliable`, exit code 3 for a pose that is not reliable (random weights here: their
-//! poses are worthless, and a calibration that asks for hundreds of inliers must flag them).
+//! `--fail-unreliable`, exit code 3 for a pose that is not reliable (the bundled synthetic model
+//! on a room it never saw, under a calibration that asks for 1,000 inliers: its poses there have
+//! far fewer, and must be flagged).
 
 use std::path::Path;
 
 mod common;
 
-use common::{assert_fails, glass, ok, random_weights, stderr, tiny_benchmark};
+use common::{assert_fails, glass, ok, stderr, tiny_benchmark};
 
 /// A pairs CSV in eval's layout whose pairs register exactly when they have 1,000 inliers or
 /// more (one in seven of them the other way round, so that the fit is not separable).
@@ -47,7 +48,8 @@ fn calibrate_fits_stores_and_eval_and_register_report_it() {
     let dir = tempfile::tempdir().unwrap();
     let data = tiny_benchmark(dir.path(), 150, 3, 21);
     let data = data.to_str().unwrap();
-    let weights = random_weights(&dir.path().join("tiny.safetensors"), "tiny-glass", 3);
+    let bundled = Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/demo-tiny-glass.safetensors");
+    let weights = bundled.to_str().unwrap().to_string();
     let pairs = dir.path().join("pairs.csv");
     let p = pairs.to_str().unwrap();
     ok(&glass(&[
@@ -72,7 +74,8 @@ fn calibrate_fits_stores_and_eval_and_register_report_it() {
     ] {
         assert!(header.contains(column), "{header}");
     }
-    assert_eq!(text.lines().count(), 4, "{text}");
+    let rows = text.lines().count() - 1;
+    assert!((1..=3).contains(&rows), "{text}");
 
     let grid = dir.path().join("grid.csv");
     synthetic_pairs_csv(&grid, &header);
@@ -151,7 +154,7 @@ fn calibrate_fits_stores_and_eval_and_register_report_it() {
     );
     let v: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&eval_json).unwrap()).unwrap();
-    assert_eq!(v["reliability"]["pairs"], 3);
+    assert_eq!(v["reliability"]["pairs"].as_u64().unwrap() as usize, rows);
     assert_eq!(v["reliability"]["bins"].as_array().unwrap().len(), 10);
     let rows = std::fs::read_to_string(&pairs).unwrap();
     let probability = rows.lines().nth(1).unwrap().rsplit(',').next().unwrap();
@@ -159,10 +162,12 @@ fn calibrate_fits_stores_and_eval_and_register_report_it() {
     assert!((0.0..=1.0).contains(&probability), "{rows}");
 
     // Register: the verdict, and exit 3 with --fail-unreliable for a pose that is not
-    // reliable. Random weights give few inliers: far below the 1,000 this calibration asks.
+    // reliable: far fewer inliers than the 1,000 this calibration asks.
     let seq = Path::new(data).join("data/synth-000/seq-01");
     let k = dir.path().join("k.txt");
     std::fs::write(&k, "585 585 320 240\n").unwrap();
+    let cloud = seq.join("cloud_000.npy");
+    let reg_out = dir.path().join("reg");
     let mut registered_once = false;
     for frame in ["color_001.png", "color_021.png", "color_041.png"] {
         let image = seq.join(frame);
@@ -174,13 +179,13 @@ fn calibrate_fits_stores_and_eval_and_register_report_it() {
             "--image",
             image.to_str().unwrap(),
             "--cloud",
-            seq.join("cloud_000.npy").to_str().unwrap(),
+            cloud.to_str().unwrap(),
             "--intrinsics",
             k.to_str().unwrap(),
             "--weights",
             c,
             "--out",
-            dir.path().join("reg").to_str().unwrap(),
+            reg_out.to_str().unwrap(),
             "--json",
         ];
         let out = glass(&args);
@@ -191,7 +196,7 @@ fn calibrate_fits_stores_and_eval_and_register_report_it() {
         registered_once = true;
         let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
         let p = v["success_probability"].as_f64().unwrap();
-        assert!(p < 0.5, "{v}");
+        assert!(p < v["reliable_threshold"].as_f64().unwrap(), "{v}");
         assert_eq!(v["reliable"], false, "{v}");
         assert!(v["ransac_confidence"].as_f64().is_some(), "{v}");
         assert!(v["signals"]["pose_spread_m"].as_f64().is_some(), "{v}");
