@@ -9,6 +9,22 @@
 //!
 //! Shapes in doc comments are `(rows, cols)` for packed features and `(B, C, H, W)` for maps;
 //! batch size is 1 throughout, as in the reference.
+//!
+//! Building a preset network (random weights, seeded) and counting what trains:
+//!
+//! ```
+//! use glass_model::{Matr, MatrConfig};
+//!
+//! let config = MatrConfig::preset("demo-tiny-glass")?;
+//! let model = Matr::new(&config, tch::Device::Cpu, 0)?;
+//! let parameters: usize = glass_model::step::trainable(&model)
+//!     .iter()
+//!     .map(|(_, t)| t.numel())
+//!     .sum();
+//! assert!(parameters > 100_000, "{parameters}");
+//! // The same seed gives the same weights; `checkpoint::save` / `checkpoint::load` keep them.
+//! # Ok::<(), glass_model::ModelError>(())
+//! ```
 
 pub mod checkpoint;
 pub mod config;

@@ -166,8 +166,8 @@ pub struct NormalLabels {
 /// Parameter counts per module.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct ParameterCounts {
-    /// `(module, trainable parameters)` in [`MODULE_NAMES`] order, then the GLASS modules
-    /// that are present ([`GLASS_MODULE_NAMES`]).
+    /// `(module, parameters)` in [`MODULE_NAMES`] order, then the GLASS modules that are
+    /// present ([`GLASS_MODULE_NAMES`]); a frozen encoder's weights count.
     pub modules: Vec<(String, i64)>,
     /// All trainable parameters (buffers such as the kernel points excluded).
     pub total: i64,
@@ -450,12 +450,21 @@ impl Matr {
         self.vs.device()
     }
 
-    /// Trainable parameters per module, in total, and of the KPConv layers.
+    /// Parameters per module (frozen encoders' weights included, buffers not), in total, and
+    /// of the KPConv layers.
     pub fn parameter_counts(&self) -> ParameterCounts {
         let vars = self.vs.variables();
+        // A frozen encoder's weights are parameters all the same (not its BN statistics).
+        let frozen_weight = |name: &str| {
+            [EFFNET_PREFIX, DINO_VIT_PREFIX]
+                .iter()
+                .any(|prefix| name.starts_with(prefix))
+                && !name.ends_with("running_mean")
+                && !name.ends_with("running_var")
+        };
         let trainable: Vec<(&String, i64)> = vars
             .iter()
-            .filter(|(_, t)| t.requires_grad())
+            .filter(|(n, t)| t.requires_grad() || frozen_weight(n))
             .map(|(n, t)| (n, t.numel() as i64))
             .collect();
         let present = |m: &&&str| match **m {

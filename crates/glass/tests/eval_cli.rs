@@ -339,13 +339,23 @@ fn eval_prints_the_tables_and_writes_the_reports() {
 
 /// Checks the `--pairs-csv` rows (header first) against the split's truth: 12 columns, the
 /// pose column `[R | t]` row-major whose rotation and translation errors against the truth are
-/// the row's RRE and RTE, empty exactly where no pose was estimated. Returns the rows with a pose.
+/// the row's RRE and RTE, empty exactly where no pose was estimated, then the 8 signal columns
+/// (empty likewise) and the success probability (empty for weights without a calibration, as
+/// the random ones; the bundled weights carry one).
+/// Returns the rows with a pose.
 fn check_pose_column(rows: &[Vec<&str>], truth: &[glass_data::matr::MatrPair]) -> usize {
     let mut posed = 0;
-    assert_eq!(rows[0].len(), 12);
+    assert_eq!(rows[0].len(), 21);
     assert_eq!(rows[0][11], "cloud_to_camera");
+    assert_eq!(rows[0][12], "signal_inliers");
+    assert_eq!(rows[0][20], "success_probability");
     for (row, pair) in rows[1..].iter().zip(truth) {
-        assert_eq!(row.len(), 12, "{row:?}");
+        assert_eq!(row.len(), 21, "{row:?}");
+        assert!(
+            row[20].is_empty() || (0.0..=1.0).contains(&row[20].parse::<f64>().unwrap()),
+            "{row:?}"
+        );
+        assert_eq!(row[12].is_empty(), row[11].is_empty(), "{row:?}");
         assert_eq!(row[1], pair.image_file);
         assert_eq!(row[2], pair.cloud_file);
         if row[11].is_empty() {
