@@ -131,6 +131,50 @@ fn calibrate_fits_stores_and_eval_and_register_report_it() {
         &["broken.csv", "no column image_file"],
     );
 
+    // Out-of-range settings and a threshold without a calibration are bad input.
+    assert_fails(
+        &[
+            "calibrate",
+            "--weights",
+            &weights,
+            "--pairs-csv",
+            grid.to_str().unwrap(),
+            "--out",
+            dir.path().join("y.safetensors").to_str().unwrap(),
+            "--holdout",
+            "0.95",
+        ],
+        2,
+        &["--holdout 0.95", "[0, 0.9]"],
+    );
+    let random = common::random_weights(&dir.path().join("random.safetensors"), "tiny-glass", 3);
+    assert_fails(
+        &[
+            "eval",
+            "--weights",
+            &random,
+            "--data",
+            data,
+            "--reliable-threshold",
+            "0.9",
+        ],
+        2,
+        &["--reliable-threshold", "no reliability calibration"],
+    );
+    assert_fails(
+        &[
+            "eval",
+            "--weights",
+            c,
+            "--data",
+            data,
+            "--reliable-threshold",
+            "1.5",
+        ],
+        2,
+        &["--reliable-threshold 1.5", "[0, 1]"],
+    );
+
     // Eval with the calibrated weights: the reliability table and its JSON.
     let eval_json = dir.path().join("eval.json");
     let out = ok(&glass(&[
